@@ -1,0 +1,168 @@
+"""One configuration object with the paper's defaults, overridable from YAML and the CLI.
+
+Defaults follow the FLEX paper's supplement and the official code (see DESIGN.md section 2).
+Override from YAML (same nesting as the dataclasses) or with dotted ``key=value`` strings::
+
+    cfg = Config.from_yaml("my.yaml").with_overrides(["search.iters=300", "models.backend=smplx"])
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from flexgrasp.errors import ConfigError
+
+# The mean adult of DESIGN.md section 5 (1.69 m); all 0.5 would give a 12-year-old.
+MEAN_ADULT_PHENOTYPE = {
+    "gender": 0.5,
+    "age": 0.786,
+    "muscle": 0.39,
+    "weight": 0.38,
+    "height": 0.37,
+    "proportions": 0.5,
+}
+
+
+@dataclass
+class ModelsConfig:
+    """Which human models to use and where the licensed files are."""
+
+    backend: str = "anny"  # "anny" (embedded default) or "smplx" (SMPL-X + MANO, user files)
+    phenotype: dict[str, float] = field(default_factory=lambda: dict(MEAN_ADULT_PHENOTYPE))
+    # SMPL-X backend; each path falls back to an environment variable.
+    smplx_path: str | None = None  # FLEXGRASP_SMPLX_PATH: SMPLX_NEUTRAL.npz or its folder
+    mano_path: str | None = None  # FLEXGRASP_MANO_PATH: MANO_RIGHT.pkl or its folder
+    mano_smplx_ids_path: str | None = None  # FLEXGRASP_MANO_SMPLX_IDS: MANO_SMPLX_vertex_ids.pkl
+    smplx_gender: str = "neutral"
+    subsample_vertices: int = 625  # subsampled body graph for the connectivity loss
+    device: str = "cpu"
+
+    def resolved_path(self, name: str) -> str | None:
+        env = {
+            "smplx_path": "FLEXGRASP_SMPLX_PATH",
+            "mano_path": "FLEXGRASP_MANO_PATH",
+            "mano_smplx_ids_path": "FLEXGRASP_MANO_SMPLX_IDS",
+        }[name]
+        return getattr(self, name) or os.environ.get(env)
+
+
+@dataclass
+class GeometryConfig:
+    obstacle_margin_m: float = 0.005  # obstacles thickened by 5 mm (paper)
+    sdf_voxel_m: float = 0.01  # voxel of the optimizer's signed-distance grid
+    sdf_padding_m: float = 0.10  # grid extends this far beyond the obstacles
+    sdf_max_voxels: int = 24_000_000  # the voxel grows (with a warning) past this count
+
+
+@dataclass
+class SearchConfig:
+    """FLEX latent search (paper supplement + official flex.yaml)."""
+
+    latents: int = 500
+    iters: int = 500
+    keep: int = 16
+    prune_iters: list[int] = field(default_factory=lambda: [100, 150, 200, 250, 300])
+    z_dim: int = 512
+    lr_z: float = 1e-3
+    lr_mlp: float = 1e-4
+    lr_drop_iter: int = 300
+    lr_drop_factor: float = 5.0
+    scale_pose_latent: float = 5.0
+    scale_transl: float = 10.0
+    scale_angle: float = 20.0
+    scale_grasp_latent: float = 0.0
+    grad_scale_transl: float = 0.3
+    grad_scale_z: float = 10.0
+    w_hand_match: float = 20.0
+    w_obstacle: float = 1000.0
+    w_gaze: float = 0.01
+    wrist_weight: float = 3.0
+    init_transl_radius_m: float = 0.5
+    seed: int = 0
+
+
+@dataclass
+class EvalConfig:
+    # Threshold on *squared* distance (m^2), as kaolin's point_to_mesh_distance returns:
+    # 1e-6 m^2 = 1 mm. See DESIGN.md section 3.
+    sigma: float = 1e-6
+
+
+@dataclass
+class Config:
+    models: ModelsConfig = field(default_factory=ModelsConfig)
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
+    search: SearchConfig = field(default_factory=SearchConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+    # ------------------------------------------------------------------ I/O
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "<dict>") -> Config:
+        cfg = cls()
+        for section, values in (data or {}).items():
+            if not hasattr(cfg, section):
+                raise ConfigError(
+                    f"{source}: unknown section '{section}'; "
+                    f"expected one of {[f.name for f in dataclasses.fields(cls)]}"
+                )
+            if not isinstance(values, dict):
+                raise ConfigError(f"{source}: section '{section}' must be a mapping")
+            for key, value in values.items():
+                cfg._set(f"{section}.{key}", value, source)
+        return cfg
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> Config:
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"config file not found: {path}")
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{path}: not valid YAML ({exc})") from exc
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: the top level must be a mapping of sections")
+        return cls.from_dict(data, source=str(path))
+
+    def with_overrides(self, overrides: list[str] | None) -> Config:
+        """A copy with dotted ``section.key=value`` overrides (values parsed as YAML)."""
+        cfg = dataclasses.replace(
+            self, **{f.name: dataclasses.replace(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        )
+        for item in overrides or []:
+            if "=" not in item:
+                raise ConfigError(f"override '{item}' must look like section.key=value")
+            key, raw = item.split("=", 1)
+            cfg._set(key.strip(), yaml.safe_load(raw), "override")
+        return cfg
+
+    def _set(self, dotted: str, value: Any, source: str) -> None:
+        parts = dotted.split(".")
+        if len(parts) != 2:
+            raise ConfigError(f"{source}: '{dotted}' must be section.key")
+        section, key = parts
+        obj = getattr(self, section, None)
+        if obj is None or not dataclasses.is_dataclass(obj):
+            raise ConfigError(f"{source}: unknown section '{section}'")
+        names = {f.name: f for f in dataclasses.fields(obj)}
+        if key not in names:
+            raise ConfigError(
+                f"{source}: unknown key '{section}.{key}'; known keys: {sorted(names)}"
+            )
+        current = getattr(obj, key)
+        if isinstance(current, bool) and not isinstance(value, bool):
+            raise ConfigError(f"{source}: '{dotted}' must be true or false, got {value!r}")
+        if isinstance(current, (int, float)) and not isinstance(current, bool):
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
+                raise ConfigError(f"{source}: '{dotted}' must be a number, got {value!r}")
+            value = type(current)(value) if isinstance(current, float) else value
+        setattr(obj, key, value)

@@ -1,0 +1,332 @@
+"""The embedded default humans: the anny body and its right-hand part model (Apache-2.0).
+
+Both are thin differentiable layers over anny's kinematics with the shape baked once at
+construction: a forward pass is forward kinematics over the bones plus linear blend
+skinning of only the requested vertices, which is what makes 500 bodies per iteration
+affordable on a CPU.
+
+anny builds a ~1.4 GB cache on its first construction (1-2 min); set ``ANNY_CACHE_DIR`` to
+keep it somewhere else. Later constructions take about a second.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import torch
+
+from flexgrasp.config import MEAN_ADULT_PHENOTYPE
+from flexgrasp.models.base import (
+    BodyModel,
+    BodyVertexSets,
+    HandModel,
+    ModelOutput,
+    as_rotmat,
+)
+from flexgrasp.models.joint_limits import JointLimits
+from flexgrasp.models.vertex_sets import head_gaze_points, lowest_vertices, subsample_mesh
+
+_SIDE_BODY = [
+    "upperleg01",
+    "upperleg02",
+    "lowerleg01",
+    "lowerleg02",
+    "foot",
+    "clavicle",
+    "shoulder01",
+    "upperarm01",
+    "upperarm02",
+    "lowerarm01",
+    "lowerarm02",
+    "wrist",
+]
+_MID_BODY = ["spine05", "spine04", "spine03", "spine02", "spine01", "neck01", "neck02", "neck03", "head"]
+
+#: anny bones driven by ``body_pose`` (the pose prior's domain), in order
+ANNY_BODY_JOINTS: list[str] = (
+    _MID_BODY + [f"{b}.L" for b in _SIDE_BODY] + [f"{b}.R" for b in _SIDE_BODY]
+)
+#: right-hand finger bones, shared 1:1 by the body and the hand model
+ANNY_HAND_JOINTS: list[str] = [
+    "finger1-1.R", "finger1-2.R", "finger1-3.R",
+    "metacarpal1.R", "finger2-1.R", "finger2-2.R", "finger2-3.R",
+    "metacarpal2.R", "finger3-1.R", "finger3-2.R", "finger3-3.R",
+    "metacarpal3.R", "finger4-1.R", "finger4-2.R", "finger4-3.R",
+    "metacarpal4.R", "finger5-1.R", "finger5-2.R", "finger5-3.R",
+]  # fmt: skip
+_HAND_BONES = set(ANNY_HAND_JOINTS) | {"wrist.R"}
+
+
+@functools.lru_cache(maxsize=4)
+def _load_anny(rig: str, topology: str):
+    import anny
+
+    return anny.Anny(rig=rig, topology=topology, pose_parameterization="local-bone").to(
+        dtype=torch.float32
+    )
+
+
+class _AnnyLayer(torch.nn.Module):
+    """Baked-shape anny: kinematics + dense-weight skinning of a vertex subset."""
+
+    def __init__(self, rig: str, topology: str, phenotype: dict[str, float]):
+        super().__init__()
+        model = _load_anny(rig, topology)
+        unknown = set(phenotype) - set(model.phenotype_labels)
+        if unknown:
+            raise ValueError(
+                f"unknown anny phenotype keys {sorted(unknown)}; known: {model.phenotype_labels}"
+            )
+        for key, val in phenotype.items():
+            if not 0.0 <= float(val) <= 1.0:
+                raise ValueError(f"anny phenotype '{key}' must lie in [0, 1], got {val}")
+        with torch.no_grad():
+            rest = model(phenotype_kwargs={k: float(v) for k, v in phenotype.items()})
+        self.bone_labels: list[str] = list(model.bone_labels)
+        self.bone_parents = [int(p) for p in model.bone_parents]
+        self.register_buffer("rest_vertices", rest["rest_vertices"][0].clone())
+        self.register_buffer("rest_bone_poses", rest["rest_bone_poses"][0].clone())
+        self.register_buffer("reference_orientations", model.reference_bone_orientations.clone())
+        n_v, n_b = self.rest_vertices.shape[0], len(self.bone_labels)
+        dense = torch.zeros(n_v, n_b)
+        dense.scatter_add_(1, model.vertex_bone_indices.long(), model.vertex_bone_weights.float())
+        self.register_buffer("skin_weights", dense)  # (V, bones), rows sum to 1
+        self.faces = model.get_triangular_faces().cpu().numpy().astype(np.int64)
+        self.base_mesh_vertex_indices = model.base_mesh_vertex_indices.cpu().numpy()
+        self._bake_kinematics()
+
+    def bone_index(self, names: list[str]) -> torch.Tensor:
+        return torch.tensor([self.bone_labels.index(n) for n in names], dtype=torch.long)
+
+    def _bake_kinematics(self) -> None:
+        """Per-bone constants of anny's 'local-bone' chain W_c = W_p K_c D_c (root W_0 = D_0),
+        K_c = Q_p^-1 Q_c from the reference poses Q (see anny.utils.kinematics)."""
+        R = self.rest_bone_poses[:, :3, :3].double()
+        h = self.rest_bone_poses[:, :3, 3].double()
+        U = self.reference_orientations.double()
+        parent = torch.tensor([max(p, 0) for p in self.bone_parents])
+        A = U @ R.transpose(1, 2)
+        A[0] = torch.eye(3, dtype=A.dtype)
+        q_off = (A[parent] @ (h - h[parent])[..., None])[..., 0]
+        k_rot = U[parent].transpose(1, 2) @ U
+        k_t = (U[parent].transpose(1, 2) @ q_off[..., None])[..., 0]
+        k_rot[0], k_t[0] = torch.eye(3, dtype=A.dtype), 0.0
+        self.register_buffer("_k_rot", k_rot.float(), persistent=False)
+        self.register_buffer("_k_t", k_t.float(), persistent=False)
+        # depth levels: bones of a level only have parents in earlier levels
+        depth = [0] * len(parent)
+        for b in range(1, len(parent)):
+            depth[b] = depth[self.bone_parents[b]] + 1
+        self._level_bones = [
+            torch.tensor([b for b in range(len(depth)) if depth[b] == d]) for d in range(max(depth) + 1)
+        ]
+        # each bone's parent's position within the previous level
+        self._level_parent_pos = [
+            torch.tensor([prev.tolist().index(int(parent[b])) for b in bones])
+            for prev, bones in zip(self._level_bones[:-1], self._level_bones[1:], strict=True)
+        ]
+        self._level_inverse = torch.argsort(torch.cat(self._level_bones))
+
+    def kinematics(self, rot: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """rot: (B, bones, 3, 3) local rotations -> posed bone rotations (B, bones, 3, 3) and
+        heads (B, bones, 3), model frame. One batched product per depth level."""
+        k_rot, k_t = self._k_rot.to(rot), self._k_t.to(rot)
+        root = self._level_bones[0]
+        rs = [rot[:, root]]
+        ts = [rot.new_zeros(rot.shape[0], len(root), 3)]
+        for bones, parent_pos in zip(self._level_bones[1:], self._level_parent_pos, strict=True):
+            pr, pt = rs[-1][:, parent_pos], ts[-1][:, parent_pos]
+            rs.append(pr @ (k_rot[bones] @ rot[:, bones]))
+            ts.append((pr @ k_t[bones][:, :, None])[..., 0] + pt)
+        return torch.cat(rs, 1)[:, self._level_inverse], torch.cat(ts, 1)[:, self._level_inverse]
+
+    def pose(
+        self, rotations: dict[torch.Tensor, torch.Tensor] | None, batch: int, vertex_ids=None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """rotations: {bone indices (n,) -> (B, n, 3, 3)}. Returns vertices (B, K, 3) in the
+        model frame (root at the origin), posed bone rotations (B, bones, 3, 3) and bone
+        heads (B, bones, 3)."""
+        dev, dt = self.rest_vertices.device, self.rest_vertices.dtype
+        n_b = len(self.bone_labels)
+        rot = torch.eye(3, device=dev, dtype=dt).expand(batch, n_b, 3, 3)
+        if rotations:
+            parts = [rot]
+            idx_all = []
+            for idx, r in rotations.items():
+                idx_all.append(idx.to(dev))
+                parts.append(r.to(dt))
+            idx_cat = torch.cat(idx_all)
+            mask = torch.zeros(n_b, dtype=torch.bool, device=dev)
+            mask[idx_cat] = True
+            full = torch.cat(parts[1:], 1)  # (B, n, 3, 3) in idx_cat order
+            slot = torch.zeros(n_b, dtype=torch.long, device=dev)
+            slot[idx_cat] = torch.arange(len(idx_cat), device=dev) + 1
+            rot = torch.cat([rot[:, :1], full], 1)[:, slot]  # slot 0 = identity
+        pr, pt = self.kinematics(rot)
+        # skinning transforms T_c = W_c P_c^-1
+        rest_r, rest_t = self.rest_bone_poses[:, :3, :3], self.rest_bone_poses[:, :3, 3]
+        tr = pr @ rest_r.transpose(1, 2)
+        tt = pt - (tr @ rest_t[None, :, :, None])[..., 0]
+        weights, rest = self.skin_weights, self.rest_vertices
+        if vertex_ids is not None:
+            vertex_ids = torch.as_tensor(vertex_ids, device=dev, dtype=torch.long)
+            weights, rest = weights[vertex_ids], rest[vertex_ids]
+        used = torch.nonzero(weights.sum(0) > 0).squeeze(1)  # bones that move these vertices
+        weights = weights[:, used]
+        top = torch.cat([tr[:, used], tt[:, used, :, None]], -1).reshape(batch, len(used), 12)
+        # One GEMM (K, bones) @ (bones, B*12) is much faster than B small ones.
+        blended = (weights @ top.permute(1, 0, 2).reshape(len(used), batch * 12)).reshape(
+            -1, batch, 3, 4
+        )
+        rest_h = torch.cat([rest, torch.ones_like(rest[:, :1])], 1)  # (K, 4)
+        verts = torch.einsum("kbij,kj->bki", blended, rest_h)
+        return verts, pr, pt
+
+
+class AnnyHand(HandModel):
+    """anny right-hand part model: 1,609 vertices, an exact subset of the body mesh.
+
+    ``global_orient``/``transl`` are the world orientation of the wrist bone's frame and the
+    world position of the wrist joint.
+    """
+
+    def __init__(self, phenotype: dict[str, float] | None = None):
+        super().__init__()
+        phenotype = dict(MEAN_ADULT_PHENOTYPE if phenotype is None else phenotype)
+        self.layer = _AnnyLayer("anny-hand.R", "hand.R", phenotype)
+        self.joint_names = list(ANNY_HAND_JOINTS)
+        self.register_buffer("_finger_idx", self.layer.bone_index(self.joint_names), persistent=False)
+        self._wrist = self.layer.bone_labels.index("wrist.R")
+        self.limits = JointLimits.for_anny(self.joint_names)
+
+    @property
+    def faces(self) -> np.ndarray:
+        return self.layer.faces
+
+    @property
+    def num_vertices(self) -> int:
+        return self.layer.rest_vertices.shape[0]
+
+    def forward(self, hand_pose, global_orient, transl, vertex_ids=None) -> ModelOutput:
+        batch = hand_pose.shape[0]
+        if hand_pose.shape[1:] != (self.num_joints, 3):
+            raise ValueError(f"hand_pose must be (B, {self.num_joints}, 3), got {tuple(hand_pose.shape)}")
+        rot = {self._finger_idx: as_rotmat(hand_pose, 3)}
+        verts, pr, pt = self.layer.pose(rot, batch, vertex_ids)
+        # Express everything in the wrist frame, then place that frame in the world.
+        r_w, t_w = pr[:, self._wrist], pt[:, self._wrist]
+        R = as_rotmat(global_orient, 2).to(verts)
+        M = R @ r_w.transpose(1, 2)
+        verts = (verts - t_w[:, None]) @ M.transpose(1, 2) + transl[:, None]
+        joints = (pt - t_w[:, None]) @ M.transpose(1, 2) + transl[:, None]
+        frames = M[:, None] @ pr
+        return ModelOutput(vertices=verts, joints=joints, joint_frames=frames)
+
+
+class AnnyBody(BodyModel):
+    """anny full body (13,718 vertices, 104 bones) with a fixed phenotype.
+
+    body_pose: (B, 33, 3) axis-angle in each bone's local frame for ``ANNY_BODY_JOINTS``;
+    right_hand_pose: (B, 19, 3) for ``ANNY_HAND_JOINTS``. Joint limits: ``self.limits``
+    (body) and ``self.hand_limits`` (fingers).
+    """
+
+    def __init__(self, phenotype: dict[str, float] | None = None, subsample_vertices: int = 625):
+        super().__init__()
+        self.phenotype = dict(MEAN_ADULT_PHENOTYPE if phenotype is None else phenotype)
+        self.layer = _AnnyLayer("anny", "anny", self.phenotype)
+        self.body_joint_names = list(ANNY_BODY_JOINTS)
+        self.hand_joint_names = list(ANNY_HAND_JOINTS)
+        self.joint_names = self.layer.bone_labels
+        self.register_buffer("_body_idx", self.layer.bone_index(self.body_joint_names), persistent=False)
+        self.register_buffer("_hand_idx", self.layer.bone_index(self.hand_joint_names), persistent=False)
+        self._wrist = self.layer.bone_labels.index("wrist.R")
+        self.limits = JointLimits.for_anny(self.body_joint_names)
+        self.hand_limits = JointLimits.for_anny(self.hand_joint_names)
+        self._subsample_count = subsample_vertices
+        self._vertex_sets: BodyVertexSets | None = None
+        self._hand_model: AnnyHand | None = None
+
+    @property
+    def faces(self) -> np.ndarray:
+        return self.layer.faces
+
+    @property
+    def num_vertices(self) -> int:
+        return self.layer.rest_vertices.shape[0]
+
+    def forward(
+        self, body_pose, global_orient=None, transl=None, right_hand_pose=None, vertex_ids=None
+    ) -> ModelOutput:
+        batch = body_pose.shape[0]
+        if body_pose.shape[1:] != (self.num_body_joints, 3):
+            raise ValueError(
+                f"body_pose must be (B, {self.num_body_joints}, 3), got {tuple(body_pose.shape)}"
+            )
+        rot = {self._body_idx: as_rotmat(body_pose, 3)}
+        if right_hand_pose is not None:
+            rot[self._hand_idx] = as_rotmat(right_hand_pose, 3)
+        verts, frames, joints = self.layer.pose(rot, batch, vertex_ids)
+        if global_orient is not None:  # the root sits at the origin: rotate about it
+            R = as_rotmat(global_orient, 2).to(verts)
+            verts = verts @ R.transpose(1, 2)
+            joints = joints @ R.transpose(1, 2)
+            frames = R[:, None] @ frames
+        if transl is not None:
+            verts = verts + transl[:, None]
+            joints = joints + transl[:, None]
+        return ModelOutput(vertices=verts, joints=joints, joint_frames=frames)
+
+    def right_wrist_frame(self, output: ModelOutput):
+        return output.joint_frames[:, self._wrist], output.joints[:, self._wrist]
+
+    def make_hand_model(self) -> AnnyHand:
+        if self._hand_model is None:
+            self._hand_model = AnnyHand(self.phenotype).to(self.layer.rest_vertices.device)
+        return self._hand_model
+
+    @property
+    def vertex_sets(self) -> BodyVertexSets:
+        if self._vertex_sets is None:
+            self._vertex_sets = self._compute_vertex_sets()
+        return self._vertex_sets
+
+    def _compute_vertex_sets(self) -> BodyVertexSets:
+        hand = self.make_hand_model()
+        labels = self.layer.bone_labels
+        with torch.no_grad():
+            zero = torch.zeros(1, self.num_body_joints, 3, device=self.layer.rest_vertices.device)
+            out = self.forward(zero)
+        verts = out.vertices[0].cpu().numpy().astype(np.float64)  # A-pose, root at origin
+        joints = out.joints[0].cpu().numpy()
+        weights = self.layer.skin_weights.cpu().numpy()
+        dominant = weights.argmax(1)
+
+        # Hand part vertices are body base-mesh vertices: map through the base indices.
+        body_of_base = np.full(int(self.layer.base_mesh_vertex_indices.max()) + 1, -1)
+        body_of_base[self.layer.base_mesh_vertex_indices] = np.arange(self.num_vertices)
+        right_hand = body_of_base[hand.layer.base_mesh_vertex_indices]
+        if (right_hand < 0).any():
+            raise RuntimeError("anny hand vertices missing from the body mesh")
+        hand_cols = [labels.index(b) for b in _HAND_BONES]
+        outside_hand = 1.0 - weights[right_hand][:, hand_cols].sum(1)
+        near_wrist = np.linalg.norm(verts[right_hand] - joints[self._wrist], axis=1) < 0.025
+        wrist = np.flatnonzero((outside_hand > 1e-3) | near_wrist)
+
+        head_ids = np.flatnonzero(dominant == labels.index("head"))
+        eye_center = 0.5 * (joints[labels.index("eye.L")] + joints[labels.index("eye.R")])
+        forward, up = np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+        back, front = head_gaze_points(verts, head_ids, eye_center, forward, up)
+
+        foot_cols = [i for i, b in enumerate(labels) if b.startswith(("foot", "toe"))]
+        soles = lowest_vertices(verts, up, 0.015, np.flatnonzero(np.isin(dominant, foot_cols)))
+        return BodyVertexSets(
+            right_hand=right_hand.astype(np.int64),
+            hand_vertex_ids=np.arange(len(right_hand), dtype=np.int64),
+            wrist=wrist.astype(np.int64),
+            head_back=back,
+            head_front=front,
+            soles=soles.astype(np.int64),
+            subsampled=subsample_mesh(verts, self.faces, self._subsample_count),
+        )

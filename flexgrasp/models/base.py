@@ -1,0 +1,178 @@
+"""Model-agnostic interfaces of the differentiable humans the search composes.
+
+Conventions shared by every backend (so the search never looks inside a model):
+
+- World frame: z up, metres, ground plane z = 0. A body in its canonical orientation
+  (``global_orient`` = identity) stands upright facing -y, its right side at -x.
+- Rotations are axis-angle vectors (radians) in the backend's own joint frames; the pose
+  priors are trained per backend, so only shapes and names must agree.
+- ``transl`` of a body is the world position of its root (pelvis) joint; ``global_orient``
+  rotates the body about that joint.
+- A hand's ``global_orient``/``transl`` place the hand model's wrist frame in the world;
+  ``BodyModel.right_wrist_frame`` returns the same quantities for a posed body, so that a
+  hand posed with them coincides with the body's right hand.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+
+@dataclass
+class ModelOutput:
+    """Posed model.
+
+    vertices: (B, V, 3) metres, world frame (V = len(vertex_ids) on the fast path).
+    joints: (B, J, 3) world joint positions.
+    joint_frames: (B, J, 3, 3) world orientation of each joint frame, or None.
+    """
+
+    vertices: torch.Tensor
+    joints: torch.Tensor
+    joint_frames: torch.Tensor | None = None
+
+
+@dataclass
+class SubsampledMesh:
+    """A coarse version of the body mesh for the connectivity loss.
+
+    vertex_ids: (S,) indices into the full body mesh (the coarse vertices are body vertices).
+    faces: (F, 3) triangles over the S coarse vertices.
+    edges: (E, 2) unique undirected vertex adjacency, i < j.
+    """
+
+    vertex_ids: np.ndarray
+    faces: np.ndarray
+    edges: np.ndarray
+
+
+@dataclass
+class BodyVertexSets:
+    """Named vertex sets of a body mesh that the search and the metrics need.
+
+    right_hand: (H,) body vertex ids of the right hand; ``right_hand[i]`` corresponds to
+        vertex ``hand_vertex_ids[i]`` of the paired hand model.
+    hand_vertex_ids: (H,) hand-model vertex ids matching ``right_hand``.
+    wrist: (W,) positions *within* ``right_hand`` of the wrist-region vertices
+        (weighted x3 in hand matching).
+    head_back, head_front: body vertex ids of the back and front of the head (gaze).
+    soles: body vertex ids of the foot soles.
+    subsampled: coarse mesh for the connectivity loss.
+    """
+
+    right_hand: np.ndarray
+    hand_vertex_ids: np.ndarray
+    wrist: np.ndarray
+    head_back: int
+    head_front: int
+    soles: np.ndarray
+    subsampled: SubsampledMesh
+
+
+class HandModel(ABC, torch.nn.Module):
+    """A differentiable right hand: finger pose + wrist frame -> vertices (B, Vh, 3)."""
+
+    #: names of the finger joints, in the order of ``hand_pose``'s second axis
+    joint_names: list[str]
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    @abstractmethod
+    def faces(self) -> np.ndarray:
+        """(F, 3) int64 triangles."""
+
+    @property
+    @abstractmethod
+    def num_vertices(self) -> int: ...
+
+    @abstractmethod
+    def forward(
+        self,
+        hand_pose: torch.Tensor,
+        global_orient: torch.Tensor,
+        transl: torch.Tensor,
+        vertex_ids: torch.Tensor | None = None,
+    ) -> ModelOutput:
+        """Pose the hand.
+
+        hand_pose: (B, Jh, 3) axis-angle per finger joint (radians).
+        global_orient: (B, 3) axis-angle or (B, 3, 3) rotation of the wrist frame in the world.
+        transl: (B, 3) world position of the wrist joint (metres).
+        vertex_ids: optional (K,) subset of vertices to evaluate (fast path).
+        """
+
+
+class BodyModel(ABC, torch.nn.Module):
+    """A differentiable full body with a fixed shape: pose -> vertices (B, V, 3)."""
+
+    #: names of the body joints driven by ``body_pose`` (the pose prior's domain)
+    body_joint_names: list[str]
+    #: names of the right-hand finger joints driven by ``right_hand_pose``
+    hand_joint_names: list[str]
+
+    @property
+    def num_body_joints(self) -> int:
+        return len(self.body_joint_names)
+
+    @property
+    @abstractmethod
+    def faces(self) -> np.ndarray:
+        """(F, 3) int64 triangles of the full body mesh."""
+
+    @property
+    @abstractmethod
+    def num_vertices(self) -> int: ...
+
+    @property
+    @abstractmethod
+    def vertex_sets(self) -> BodyVertexSets: ...
+
+    @abstractmethod
+    def forward(
+        self,
+        body_pose: torch.Tensor,
+        global_orient: torch.Tensor | None = None,
+        transl: torch.Tensor | None = None,
+        right_hand_pose: torch.Tensor | None = None,
+        vertex_ids: torch.Tensor | None = None,
+    ) -> ModelOutput:
+        """Pose the body.
+
+        body_pose: (B, Jb, 3) axis-angle per body joint (radians).
+        global_orient: (B, 3) axis-angle or (B, 3, 3); identity when None.
+        transl: (B, 3) world root position (metres); zero when None.
+        right_hand_pose: (B, Jh, 3) finger pose, shared 1:1 with the paired hand model.
+        vertex_ids: optional (K,) subset of vertices to evaluate; the shape is baked once,
+            so this costs kinematics plus skinning of K vertices only.
+        """
+
+    @abstractmethod
+    def right_wrist_frame(self, output: ModelOutput) -> tuple[torch.Tensor, torch.Tensor]:
+        """(R (B, 3, 3), t (B, 3)): the paired hand model's global orientation and translation
+        that put its vertices on this posed body's right hand."""
+
+    @abstractmethod
+    def make_hand_model(self) -> HandModel:
+        """The hand model paired with this body (same shape, same finger joints)."""
+
+
+def as_rotmat(rot: torch.Tensor, rotvec_ndim: int) -> torch.Tensor:
+    """Axis-angle (ndim == rotvec_ndim, last dim 3) or rotation matrices (one more dim,
+    last two 3x3) -> rotation matrices. The explicit ndim resolves (3, 3) ambiguity."""
+    if rot.dim() == rotvec_ndim and rot.shape[-1] == 3:
+        import roma
+
+        return roma.rotvec_to_rotmat(rot)
+    if rot.dim() == rotvec_ndim + 1 and rot.shape[-2:] == (3, 3):
+        return rot
+    raise ValueError(
+        f"expected {rotvec_ndim}-d axis-angle (..., 3) or rotation matrices (..., 3, 3), "
+        f"got shape {tuple(rot.shape)}"
+    )
