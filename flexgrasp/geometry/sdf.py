@@ -1,0 +1,247 @@
+"""Signed distance to obstacles (negative inside), with the obstacles thickened by a margin.
+
+Two fields over the same definition ``sd(p) = d_mesh(p) * sign(p) - margin``:
+
+- :class:`ExactSDF`: exact closest-point distance (libigl AABB tree) with the sign of the
+  generalized winding number, so it stays right on non-watertight, multi-part and
+  thin-walled furniture. Used by the metrics; differentiable through a custom autograd
+  function (the gradient of a distance field is the unit vector from the closest point).
+- :class:`SDFGrid`: the exact field sampled once per scene on a voxel grid and read with
+  trilinear interpolation (``grid_sample``): differentiable and fast, for the optimizer.
+  It is built coarse-to-fine: a coarse grid everywhere, exact values on the fine grid only
+  in the narrow band where the coarse interpolation cannot decide the sign.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Sequence
+
+import igl
+import numpy as np
+import torch
+import torch.nn.functional as F
+import trimesh
+
+def _merge(meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh]) -> tuple[np.ndarray, np.ndarray]:
+    if isinstance(meshes, trimesh.Trimesh):
+        meshes = [meshes]
+    if len(meshes) == 0:
+        raise ValueError("no obstacle meshes given")
+    merged = trimesh.util.concatenate(list(meshes)) if len(meshes) > 1 else meshes[0]
+    v = np.ascontiguousarray(merged.vertices, dtype=np.float64)
+    f = np.ascontiguousarray(merged.faces, dtype=np.int64)
+    return v, f
+
+
+class ExactSDF:
+    """Exact signed distance to the union of meshes, thickened by ``margin_m``.
+
+    Accepts numpy points (``query``) or torch points (``__call__``, differentiable).
+    """
+
+    def __init__(self, meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh], margin_m: float = 0.005):
+        self.vertices, self.faces = _merge(meshes)
+        self.margin_m = float(margin_m)
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) axis-aligned bounds of the obstacles (metres)."""
+        return np.stack([self.vertices.min(0), self.vertices.max(0)])
+
+    def winding_number(self, points: np.ndarray) -> np.ndarray:
+        """(N,) generalized winding number: ~1 inside, ~0 outside, fractional near holes."""
+        q = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        return igl.fast_winding_number(self.vertices, self.faces, q)
+
+    def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """points (N, 3) -> (signed distance (N,) metres, closest surface points (N, 3))."""
+        p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        if len(p) == 0:
+            return np.zeros(0), np.zeros((0, 3))
+        # sign from the fast generalized winding number (> 0.5 inside), robust to holes
+        dist, _, closest, _ = igl.signed_distance(
+            p, self.vertices, self.faces, sign_type=igl.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER
+        )
+        sd = dist - self.margin_m
+        return sd, closest
+
+    def value_and_grad(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """points (N, 3) -> (signed distance (N,), gradient (N, 3)): the gradient of a distance
+        field is the unit vector from the closest surface point, flipped inside."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        sd, closest = self.query(p)
+        diff = p - closest
+        norm = np.linalg.norm(diff, axis=1, keepdims=True)
+        sign = np.where(sd + self.margin_m < 0, -1.0, 1.0)[:, None]
+        return sd, sign * diff / np.maximum(norm, 1e-12)
+
+    def __call__(self, points: torch.Tensor) -> torch.Tensor:
+        """points (..., 3) -> signed distance (...), differentiable w.r.t. points."""
+        return _ExactSDFFunction.apply(points, self)
+
+
+class _ExactSDFFunction(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, points, sdf: ExactSDF):
+        sd, grad = sdf.value_and_grad(points.detach().reshape(-1, 3).cpu().numpy())
+        ctx.save_for_backward(torch.as_tensor(grad, dtype=points.dtype, device=points.device))
+        return torch.as_tensor(sd, dtype=points.dtype, device=points.device).reshape(points.shape[:-1])
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        (grad,) = ctx.saved_tensors
+        return (grad_out.reshape(-1, 1) * grad).reshape(*grad_out.shape, 3), None
+
+
+class SDFGrid(torch.nn.Module):
+    """Signed distance sampled on a regular grid, read by trilinear interpolation.
+
+    values: (D, H, W) = (nz, ny, nx) metres; origin: (3,) position of sample [0, 0, 0];
+    voxel: spacing (metres). Outside the grid the value at the nearest grid point plus the
+    distance to the grid is returned (the grid is padded, so that is outside the obstacles).
+
+    exact, refine_m: where the interpolated value is within ``refine_m`` of zero, the exact
+    field decides (value and gradient). Interpolation errs by a millimetre or two at concave
+    corners and edges of thin panels, so this keeps the sign right near the surface at the
+    cost of exact queries for the few points that are that close.
+    """
+
+    def __init__(
+        self,
+        values: torch.Tensor,
+        origin: np.ndarray,
+        voxel: float,
+        exact: ExactSDF | None = None,
+        refine_m: float = 0.0025,
+    ):
+        super().__init__()
+        self.exact = exact
+        self.refine_m = float(refine_m)
+        self.register_buffer("values", values.float()[None, None])  # (1, 1, D, H, W)
+        shape = torch.tensor(values.shape[::-1], dtype=torch.float32)  # (nx, ny, nz)
+        self.register_buffer("origin", torch.as_tensor(origin, dtype=torch.float32))
+        self.register_buffer("extent", (shape - 1) * float(voxel))
+        self.voxel = float(voxel)
+
+    @classmethod
+    def from_exact(
+        cls,
+        sdf: ExactSDF,
+        voxel_m: float = 0.01,
+        padding_m: float = 0.10,
+        bounds: np.ndarray | None = None,
+        max_voxels: int = 24_000_000,
+        coarse_factor: int = 3,
+    ) -> SDFGrid:
+        """Sample ``sdf`` on a grid over ``bounds`` ((2, 3), default: obstacle bounds) padded by
+        ``padding_m``. The voxel grows (with a warning) if the grid would exceed ``max_voxels``."""
+        lo, hi = sdf.bounds if bounds is None else np.asarray(bounds, dtype=np.float64)
+        lo, hi = lo - padding_m, hi + padding_m
+        size = hi - lo
+        voxel = float(voxel_m)
+        count = np.prod(np.ceil(size / voxel) + 1)
+        if count > max_voxels:
+            voxel = float((np.prod(size) / max_voxels) ** (1 / 3)) * 1.01
+            warnings.warn(
+                f"signed-distance grid over {size.round(2).tolist()} m would need {int(count):,} "
+                f"voxels at {voxel_m * 100:.1f} cm; using {voxel * 100:.2f} cm voxels "
+                "(thin walls may be missed: reduce the scene or raise geometry.sdf_max_voxels)",
+                stacklevel=2,
+            )
+        n = np.ceil(size / voxel).astype(int) + 1
+        # coarse grid with exact values everywhere
+        cn = np.ceil((n - 1) / coarse_factor).astype(int) + 1
+        coarse_axes = [lo[i] + np.arange(cn[i]) * voxel * coarse_factor for i in range(3)]
+        cz, cy, cx = np.meshgrid(coarse_axes[2], coarse_axes[1], coarse_axes[0], indexing="ij")
+        coarse = sdf.query(np.stack([cx, cy, cz], -1).reshape(-1, 3))[0].reshape(cz.shape)
+        # upsample, then make the narrow band exact: trilinear interpolation of a 1-Lipschitz
+        # field is off by at most the coarse cell diagonal, so outside it the sign is sure.
+        fine = F.interpolate(
+            torch.from_numpy(coarse).float()[None, None],
+            size=tuple(int(s) for s in ((cn - 1) * coarse_factor + 1)[::-1]),
+            mode="trilinear",
+            align_corners=True,
+        )[0, 0][: n[2], : n[1], : n[0]].numpy()
+        # |coarse interpolation - exact| <= coarse cell diagonal, so every fine sample within
+        # 3 fine voxels of the surface (all that the interpolation near it reads) is in the band
+        band = np.abs(fine) <= voxel * (coarse_factor * math.sqrt(3) + 3.0)
+        idx = np.nonzero(band)
+        pts = np.stack([lo[0] + idx[2] * voxel, lo[1] + idx[1] * voxel, lo[2] + idx[0] * voxel], -1)
+        fine = fine.astype(np.float32)
+        fine[idx] = sdf.query(pts)[0]
+        return cls(torch.from_numpy(fine), lo, voxel, exact=sdf)
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """points (..., 3) metres -> signed distance (...), differentiable w.r.t. points."""
+        return _TrilinearSDF.apply(points, self)
+
+    def value_and_grad(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Without autograd: (N,) values and (N, 3) gradients."""
+        p = points.detach().reshape(-1, 3)
+        value, grad = _trilinear(self, p)
+        if self.exact is not None and self.refine_m > 0:
+            near = torch.nonzero(value.abs() < self.refine_m).squeeze(1)
+            if len(near):
+                sd, g = self.exact.value_and_grad(p[near].cpu().numpy())
+                value[near] = torch.as_tensor(sd, dtype=value.dtype, device=value.device)
+                grad[near] = torch.as_tensor(g, dtype=grad.dtype, device=grad.device)
+        return value, grad
+
+
+def _trilinear(grid: SDFGrid, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    # One pass computes the value and its analytic gradient (8 gathers) on contiguous
+    # per-axis vectors, about twice as fast on a CPU as grid_sample forward + backward.
+    vals = grid.values.view(-1)
+    nz, ny, nx = grid.values.shape[-3:]
+    inv = 1.0 / grid.voxel
+    pt = p.to(vals.dtype).t()
+    axes, fracs, outs = [], [], []
+    for a, n in enumerate((nx, ny, nz)):
+        u = (pt[a] - grid.origin[a]) * inv
+        c = u.clamp(0.0, n - 1.0)
+        outs.append(u - c)
+        cell = c.floor().clamp_(max=n - 2.0)
+        fracs.append(c - cell)
+        axes.append(cell.long())
+    fx, fy, fz = fracs
+    base = (axes[2] * ny + axes[1]) * nx + axes[0]
+    sy, sz = nx, nx * ny
+    c000, c100 = vals.take(base), vals.take(base + 1)
+    c010, c110 = vals.take(base + sy), vals.take(base + sy + 1)
+    c001, c101 = vals.take(base + sz), vals.take(base + sz + 1)
+    c011, c111 = vals.take(base + sz + sy), vals.take(base + sz + sy + 1)
+    # interpolate along x, then y, then z, keeping the partial derivatives
+    d00, d10, d01, d11 = c100 - c000, c110 - c010, c101 - c001, c111 - c011
+    c00, c10 = c000 + fx * d00, c010 + fx * d10
+    c01, c11 = c001 + fx * d01, c011 + fx * d11
+    e0, e1 = c10 - c00, c11 - c01
+    c0, c1 = c00 + fy * e0, c01 + fy * e1
+    gz = c1 - c0
+    value = c0 + fz * gz
+    dx0, dx1 = d00 + fy * (d10 - d00), d01 + fy * (d11 - d01)
+    gx = dx0 + fz * (dx1 - dx0)
+    gy = e0 + fz * (e1 - e0)
+    grad = torch.stack([gx, gy, gz], -1).mul_(inv)
+    out_vec = torch.stack(outs, -1)
+    if bool((out_vec != 0).any()):
+        # clamped axes carry no interpolant gradient; the distance term points away from the grid
+        out_vec = out_vec * grid.voxel
+        dist_out = out_vec.norm(dim=-1)
+        grad = torch.where(out_vec != 0, out_vec / dist_out.clamp(min=1e-12)[:, None], grad)
+        value = value + dist_out
+    return value, grad
+
+
+class _TrilinearSDF(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, points, grid: SDFGrid):
+        value, grad = grid.value_and_grad(points)
+        ctx.save_for_backward(grad)
+        return value.to(points.dtype).view(points.shape[:-1])
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        (grad,) = ctx.saved_tensors
+        return (grad_out.reshape(-1, 1) * grad).to(grad_out.dtype).view(*grad_out.shape, 3), None
