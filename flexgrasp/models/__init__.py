@@ -1,0 +1,41 @@
+"""Differentiable humans behind the BodyModel / HandModel interfaces."""
+
+from __future__ import annotations
+
+from flexgrasp.config import ModelsConfig
+from flexgrasp.errors import ConfigError
+from flexgrasp.models.base import BodyModel, BodyVertexSets, HandModel, ModelOutput, SubsampledMesh
+from flexgrasp.models.joint_limits import JointLimits
+
+
+def load_body_model(cfg: ModelsConfig | None = None) -> BodyModel:
+    """The body model the configuration names (its paired hand: ``.make_hand_model()``)."""
+    cfg = cfg or ModelsConfig()
+    if cfg.backend == "anny":
+        from flexgrasp.models.anny_model import AnnyBody
+
+        body = AnnyBody(cfg.phenotype, subsample_vertices=cfg.subsample_vertices)
+    elif cfg.backend == "smplx":
+        from flexgrasp.models.smplx_model import SmplxBody
+
+        body = SmplxBody(
+            cfg.resolved_path("smplx_path"),
+            cfg.resolved_path("mano_path"),
+            cfg.resolved_path("mano_smplx_ids_path"),
+            gender=cfg.smplx_gender,
+            subsample_vertices=cfg.subsample_vertices,
+        )
+    else:
+        raise ConfigError(f"models.backend must be 'anny' or 'smplx', got '{cfg.backend}'")
+    return body.to(cfg.device)
+
+
+__all__ = [
+    "BodyModel",
+    "BodyVertexSets",
+    "HandModel",
+    "JointLimits",
+    "ModelOutput",
+    "SubsampledMesh",
+    "load_body_model",
+]
