@@ -89,6 +89,7 @@ def validate_mesh(
             "set the right units (m, cm or mm)"
         )
     out = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+    out.merge_vertices()  # STL and some OBJ exports are triangle soups
     if not out.is_watertight:
         warnings.warn(
             f"{name}: mesh is not watertight; inside/outside is decided by the generalized "

@@ -60,11 +60,13 @@ class ExactSDF:
         p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
         if len(p) == 0:
             return np.zeros(0), np.zeros((0, 3))
-        # sign from the fast generalized winding number (> 0.5 inside), robust to holes
+        # exact unsigned distance; sign from the generalized winding number (> 0.5 inside),
+        # which is robust to holes (igl's combined fast-winding mode loses ~1e-5 m accuracy)
         dist, _, closest, _ = igl.signed_distance(
-            p, self.vertices, self.faces, sign_type=igl.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER
+            p, self.vertices, self.faces, sign_type=igl.SIGNED_DISTANCE_TYPE_UNSIGNED
         )
-        sd = dist - self.margin_m
+        inside = self.winding_number(p) > 0.5
+        sd = np.where(inside, -dist, dist) - self.margin_m
         return sd, closest
 
     def value_and_grad(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,103 @@
+import numpy as np
+import pytest
+import torch
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+
+def test_hand_and_body_coincide_under_same_finger_pose(anny_body, anny_hand):
+    gen = torch.Generator().manual_seed(0)
+    body_pose = anny_body.limits.sample(6, gen) * 0.5
+    hand_pose = anny_body.hand_limits.sample(6, gen)
+    orient = torch.randn(6, 3, generator=gen)
+    transl = torch.randn(6, 3, generator=gen)
+    out = anny_body(body_pose, orient, transl, hand_pose)
+    R, t = anny_body.right_wrist_frame(out)
+    hand = anny_hand(hand_pose, R, t)
+    vs = anny_body.vertex_sets
+    gap = (out.vertices[:, vs.right_hand] - hand.vertices[:, vs.hand_vertex_ids]).norm(dim=-1)
+    away = np.setdiff1d(np.arange(len(vs.right_hand)), vs.wrist)
+    assert len(vs.right_hand) == anny_hand.num_vertices == 1609
+    assert gap[:, away].max() < 1e-3  # < 1 mm away from the wrist boundary
+    assert 0 < len(vs.wrist) < 0.2 * len(vs.right_hand)
+    # a different finger pose on the hand must break the match: the test can fail
+    other = anny_hand(hand_pose.flip(0), R, t)
+    gap2 = (out.vertices[:, vs.right_hand] - other.vertices[:, vs.hand_vertex_ids]).norm(dim=-1)
+    assert gap2[:, away].max() > 5e-3
+
+
+def test_fast_path_equals_full_evaluation(anny_body):
+    gen = torch.Generator().manual_seed(1)
+    pose = anny_body.limits.sample(3, gen)
+    hand = anny_body.hand_limits.sample(3, gen)
+    ids = torch.tensor(anny_body.vertex_sets.subsampled.vertex_ids)
+    full = anny_body(pose, right_hand_pose=hand).vertices
+    sub = anny_body(pose, right_hand_pose=hand, vertex_ids=ids).vertices
+    assert sub.shape == (3, len(ids), 3)
+    assert torch.allclose(full[:, ids], sub, atol=1e-5)
+
+
+def test_global_orient_and_transl(anny_body):
+    pose = torch.zeros(2, anny_body.num_body_joints, 3)
+    base = anny_body(pose)
+    yaw = torch.tensor([[0.0, 0.0, np.pi / 2], [0.0, 0.0, 0.0]])
+    moved = anny_body(pose, yaw, torch.tensor([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]]))
+    v0, v1 = base.vertices[0], moved.vertices[0]
+    # rotation about z by 90 degrees: (x, y) -> (-y, x), then translation
+    expected = torch.stack([-v0[:, 1] + 1.0, v0[:, 0] + 2.0, v0[:, 2] + 3.0], -1)
+    assert torch.allclose(v1, expected, atol=1e-5)
+    assert torch.allclose(moved.vertices[1], base.vertices[1])
+
+
+def test_gradients_flow_to_all_inputs(anny_body):
+    pose = torch.zeros(2, anny_body.num_body_joints, 3, requires_grad=True)
+    hand = torch.zeros(2, len(anny_body.hand_joint_names), 3, requires_grad=True)
+    orient = torch.zeros(2, 3, requires_grad=True)
+    transl = torch.zeros(2, 3, requires_grad=True)
+    ids = torch.tensor(anny_body.vertex_sets.right_hand)
+    out = anny_body(pose, orient, transl, hand, vertex_ids=ids)
+    out.vertices[..., 0].sum().backward()
+    for g in (pose.grad, hand.grad, orient.grad, transl.grad):
+        assert g is not None and torch.isfinite(g).all() and g.abs().sum() > 0
+
+
+def test_shape_is_the_mean_adult_and_configurable(anny_body):
+    from flexgrasp.models.anny_model import AnnyBody
+
+    v = anny_body(torch.zeros(1, anny_body.num_body_joints, 3)).vertices[0]
+    height = float(v[:, 2].max() - v[:, 2].min())
+    assert 1.6 < height < 1.75  # A-pose, mean adult 1.69 m
+    tall = AnnyBody({"height": 0.9, "age": 0.786})
+    vt = tall(torch.zeros(1, tall.num_body_joints, 3)).vertices[0]
+    assert float(vt[:, 2].max() - vt[:, 2].min()) > height + 0.05
+    with pytest.raises(ValueError, match="unknown anny phenotype"):
+        AnnyBody({"heigth": 0.5})
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        AnnyBody({"height": 1.5})
+
+
+def test_vertex_sets(anny_body):
+    vs = anny_body.vertex_sets
+    v = anny_body(torch.zeros(1, anny_body.num_body_joints, 3)).vertices[0].numpy()
+    # gaze: front of the head is in front (-y) of the back, both at head height
+    assert v[vs.head_front, 1] < v[vs.head_back, 1] - 0.12
+    assert v[vs.head_front, 2] > 0.55 and v[vs.head_back, 2] > 0.55
+    # soles are the lowest vertices, on both feet
+    assert v[vs.soles, 2].max() < v[:, 2].min() + 0.016
+    assert (v[vs.soles, 0] > 0).any() and (v[vs.soles, 0] < 0).any()
+    # right hand on the right side (-x)
+    assert (v[vs.right_hand, 0] < -0.3).all()
+    # subsampled mesh: 600-1300 body vertices, one connected graph
+    sub = vs.subsampled
+    assert 600 <= len(sub.vertex_ids) <= 1300 and len(np.unique(sub.vertex_ids)) == len(sub.vertex_ids)
+    n = len(sub.vertex_ids)
+    a = coo_matrix((np.ones(len(sub.edges)), (sub.edges[:, 0], sub.edges[:, 1])), shape=(n, n))
+    assert connected_components(a, directed=False)[0] == 1
+    assert sub.faces.max() < n and len(sub.faces) > n
+
+
+def test_bad_pose_shape_is_a_clear_error(anny_body, anny_hand):
+    with pytest.raises(ValueError, match="body_pose must be"):
+        anny_body(torch.zeros(1, 5, 3))
+    with pytest.raises(ValueError, match="hand_pose must be"):
+        anny_hand(torch.zeros(1, 3, 3), torch.zeros(1, 3), torch.zeros(1, 3))

@@ -1,0 +1,94 @@
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from flexgrasp.geometry.sdf import ExactSDF, SDFGrid
+from tests.conftest import cupboard_reference_sdf
+
+MARGIN = 0.005
+
+
+@pytest.fixture(scope="module")
+def fields(cupboard_meshes):
+    exact = ExactSDF(cupboard_meshes, margin_m=MARGIN)
+    return exact, SDFGrid.from_exact(exact, voxel_m=0.01, padding_m=0.1)
+
+
+def _points_near_surface(count=60_000, seed=0):
+    rng = np.random.default_rng(seed)
+    p = rng.uniform([-0.5, -0.3, -0.1], [0.5, 0.3, 1.9], size=(count * 8, 3))
+    ref = cupboard_reference_sdf(p) - MARGIN
+    keep = np.abs(ref) < 0.01
+    return p[keep][:count], ref[keep][:count]
+
+
+def test_sign_agreement_near_thin_walls(fields):
+    exact, grid = fields
+    p, ref = _points_near_surface()
+    assert len(p) > 20_000
+    sd_exact, _ = exact.query(p)
+    sd_grid = grid(torch.tensor(p, dtype=torch.float32)).numpy()
+    assert np.mean((sd_exact < 0) == (ref < 0)) >= 0.999
+    assert np.mean((sd_grid < 0) == (ref < 0)) >= 0.999
+    # values too, not only signs (reference exact outside the union of boxes)
+    outside = ref > 0
+    assert np.abs(sd_exact[outside] - ref[outside]).max() < 1e-6
+    assert np.abs(sd_grid - ref).max() < 0.01
+
+
+def test_margin_thickens_obstacles(cupboard_meshes):
+    plain = ExactSDF(cupboard_meshes, margin_m=0.0)
+    thick = ExactSDF(cupboard_meshes, margin_m=MARGIN)
+    p = np.array([[0.0, 0.0, 0.614]])  # 4 mm above the middle shelf (top at 0.61)
+    assert plain.query(p)[0][0] == pytest.approx(0.004, abs=1e-6)
+    assert thick.query(p)[0][0] < 0
+
+
+def test_far_points_outside_the_grid(fields):
+    exact, grid = fields
+    p = np.array([[3.0, 0.0, 0.9], [0.0, -2.0, 0.5], [0.0, 0.0, 3.0]])
+    g = grid(torch.tensor(p, dtype=torch.float32)).numpy()
+    e = exact.query(p)[0]
+    assert (g > 0).all()
+    assert np.allclose(g, e, rtol=0.05)
+
+
+@pytest.mark.parametrize("which", ["exact", "grid"])
+def test_gradients_match_finite_differences(fields, which):
+    exact, grid = fields
+    field = exact if which == "exact" else grid
+    rng = np.random.default_rng(3)
+    p = rng.uniform([-0.6, -0.5, -0.1], [0.6, 0.5, 1.9], size=(400, 3))
+    p = p[np.abs(cupboard_reference_sdf(p)) > 0.03][:100]  # away from kinks and the band
+    x = torch.tensor(p, dtype=torch.float64 if which == "exact" else torch.float32, requires_grad=True)
+    field(x).sum().backward()
+    h = 1e-4
+    fd = np.zeros_like(p)
+    for a in range(3):
+        e = np.zeros(3)
+        e[a] = h
+        plus = field(torch.tensor(p + e, dtype=x.dtype)).detach().numpy()
+        minus = field(torch.tensor(p - e, dtype=x.dtype)).detach().numpy()
+        fd[:, a] = (plus - minus) / (2 * h)
+    err = np.linalg.norm(x.grad.numpy() - fd, axis=1)
+    assert np.median(err) < 1e-3 and np.mean(err < 0.05) > 0.95
+
+
+def test_non_watertight_and_multi_part_sign():
+    box = trimesh.creation.box(extents=(0.2, 0.2, 0.2))
+    holed = trimesh.Trimesh(box.vertices, box.faces[2:], process=False)  # one side missing
+    other = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    other.apply_translation((0.5, 0, 0))
+    sdf = ExactSDF([holed, other], margin_m=0.0)
+    inside = np.array([[0.0, 0.0, 0.0], [0.05, 0.05, -0.05], [0.5, 0.0, 0.0]])
+    outside = np.array([[0.3, 0.0, 0.0], [0.0, 0.0, 0.5], [0.7, 0.0, 0.0]])
+    assert (sdf.query(inside)[0] < 0).all()
+    assert (sdf.query(outside)[0] > 0).all()
+
+
+def test_grid_too_large_coarsens_with_warning(cupboard_meshes):
+    exact = ExactSDF(cupboard_meshes, margin_m=MARGIN)
+    with pytest.warns(UserWarning, match="voxels"):
+        grid = SDFGrid.from_exact(exact, voxel_m=0.01, max_voxels=100_000)
+    assert grid.voxel > 0.01 and grid.values.numel() <= 110_000
