@@ -136,7 +136,10 @@ class Config:
     def with_overrides(self, overrides: list[str] | None) -> Config:
         """A copy with dotted ``section.key=value`` overrides (values parsed as YAML)."""
         cfg = dataclasses.replace(
-            self, **{f.name: dataclasses.replace(getattr(self, f.name)) for f in dataclasses.fields(self)}
+            self,
+            **{
+                f.name: dataclasses.replace(getattr(self, f.name)) for f in dataclasses.fields(self)
+            },
         )
         for item in overrides or []:
             if "=" not in item:

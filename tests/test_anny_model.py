@@ -89,7 +89,9 @@ def test_vertex_sets(anny_body):
     assert (v[vs.right_hand, 0] < -0.3).all()
     # subsampled mesh: 600-1300 body vertices, one connected graph
     sub = vs.subsampled
-    assert 600 <= len(sub.vertex_ids) <= 1300 and len(np.unique(sub.vertex_ids)) == len(sub.vertex_ids)
+    assert 600 <= len(sub.vertex_ids) <= 1300 and len(np.unique(sub.vertex_ids)) == len(
+        sub.vertex_ids
+    )
     n = len(sub.vertex_ids)
     a = coo_matrix((np.ones(len(sub.edges)), (sub.edges[:, 0], sub.edges[:, 1])), shape=(n, n))
     assert connected_components(a, directed=False)[0] == 1

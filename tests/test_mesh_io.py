@@ -68,7 +68,9 @@ def test_no_faces(tmp_path):
 
 
 def test_non_finite(tmp_path):
-    path = _write_obj(tmp_path / "nan.obj", [(0, 0, 0), (0.1, 0, 0), (0, float("nan"), 0)], [(0, 1, 2)])
+    path = _write_obj(
+        tmp_path / "nan.obj", [(0, 0, 0), (0.1, 0, 0), (0, float("nan"), 0)], [(0, 1, 2)]
+    )
     with pytest.raises(MeshError, match="non-finite"):
         load_mesh(path)
 

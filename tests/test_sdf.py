@@ -61,7 +61,9 @@ def test_gradients_match_finite_differences(fields, which):
     rng = np.random.default_rng(3)
     p = rng.uniform([-0.6, -0.5, -0.1], [0.6, 0.5, 1.9], size=(400, 3))
     p = p[np.abs(cupboard_reference_sdf(p)) > 0.03][:100]  # away from kinks and the band
-    x = torch.tensor(p, dtype=torch.float64 if which == "exact" else torch.float32, requires_grad=True)
+    x = torch.tensor(
+        p, dtype=torch.float64 if which == "exact" else torch.float32, requires_grad=True
+    )
     field(x).sum().backward()
     h = 1e-4
     fd = np.zeros_like(p)

@@ -7,9 +7,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 
-def batched_components(
-    edges: np.ndarray, keep: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def batched_components(edges: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Connected components of B copies of a graph, each with its own removed vertices.
 
     edges: (E, 2) undirected edges over V vertices.

@@ -40,7 +40,9 @@ def load_mesh(path: str | Path, units: str = "m") -> trimesh.Trimesh:
     try:
         loaded = trimesh.load(str(path), process=False)
     except Exception as exc:  # trimesh raises many types for broken files
-        raise MeshError(f"{path}: could not be read as a mesh ({type(exc).__name__}: {exc})") from exc
+        raise MeshError(
+            f"{path}: could not be read as a mesh ({type(exc).__name__}: {exc})"
+        ) from exc
     if isinstance(loaded, trimesh.Scene):
         parts = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
         if not parts:
@@ -84,8 +86,9 @@ def validate_mesh(
         faces = faces[~degenerate]
     if not MIN_EXTENT_M <= extent <= MAX_EXTENT_M:
         raise MeshError(
-            f"{name}: largest side is {extent:.4g} m with units '{units}', which is not the size of "
-            f"a household object or furniture ({MIN_EXTENT_M}-{MAX_EXTENT_M} m); "
+            f"{name}: largest side is {extent:.4g} m with units '{units}', "
+            "which is not the size of a household object or furniture "
+            f"({MIN_EXTENT_M}-{MAX_EXTENT_M} m); "
             "set the right units (m, cm or mm)"
         )
     out = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)

@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 import trimesh
 
+
 def _merge(meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh]) -> tuple[np.ndarray, np.ndarray]:
     if isinstance(meshes, trimesh.Trimesh):
         meshes = [meshes]
@@ -41,7 +42,9 @@ class ExactSDF:
     Accepts numpy points (``query``) or torch points (``__call__``, differentiable).
     """
 
-    def __init__(self, meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh], margin_m: float = 0.005):
+    def __init__(
+        self, meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh], margin_m: float = 0.005
+    ):
         self.vertices, self.faces = _merge(meshes)
         self.margin_m = float(margin_m)
 
@@ -89,7 +92,9 @@ class _ExactSDFFunction(torch.autograd.Function):
     def forward(ctx, points, sdf: ExactSDF):
         sd, grad = sdf.value_and_grad(points.detach().reshape(-1, 3).cpu().numpy())
         ctx.save_for_backward(torch.as_tensor(grad, dtype=points.dtype, device=points.device))
-        return torch.as_tensor(sd, dtype=points.dtype, device=points.device).reshape(points.shape[:-1])
+        return torch.as_tensor(sd, dtype=points.dtype, device=points.device).reshape(
+            points.shape[:-1]
+        )
 
     @staticmethod
     def backward(ctx, grad_out):
@@ -225,14 +230,15 @@ def _trilinear(grid: SDFGrid, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tens
     dx0, dx1 = d00 + fy * (d10 - d00), d01 + fy * (d11 - d01)
     gx = dx0 + fz * (dx1 - dx0)
     gy = e0 + fz * (e1 - e0)
-    grad = torch.stack([gx, gy, gz], -1).mul_(inv)
-    out_vec = torch.stack(outs, -1)
-    if bool((out_vec != 0).any()):
-        # clamped axes carry no interpolant gradient; the distance term points away from the grid
-        out_vec = out_vec * grid.voxel
-        dist_out = out_vec.norm(dim=-1)
-        grad = torch.where(out_vec != 0, out_vec / dist_out.clamp(min=1e-12)[:, None], grad)
-        value = value + dist_out
+    grads = [gx.mul_(inv), gy.mul_(inv), gz.mul_(inv)]
+    dist2 = outs[0].square() + outs[1].square() + outs[2].square()
+    if bool(dist2.max() > 0):
+        # outside the grid: add the distance to it; clamped axes carry that distance's gradient
+        dist = dist2.sqrt_()
+        value = value + dist * grid.voxel
+        safe = dist.clamp(min=1e-12)
+        grads = [torch.where(o != 0, o / safe, g) for o, g in zip(outs, grads, strict=True)]
+    grad = torch.stack(grads, -1)
     return value, grad
 
 

@@ -41,7 +41,17 @@ _SIDE_BODY = [
     "lowerarm02",
     "wrist",
 ]
-_MID_BODY = ["spine05", "spine04", "spine03", "spine02", "spine01", "neck01", "neck02", "neck03", "head"]
+_MID_BODY = [
+    "spine05",
+    "spine04",
+    "spine03",
+    "spine02",
+    "spine01",
+    "neck01",
+    "neck02",
+    "neck03",
+    "head",
+]
 
 #: anny bones driven by ``body_pose`` (the pose prior's domain), in order
 ANNY_BODY_JOINTS: list[str] = (
@@ -125,7 +135,8 @@ class _AnnyLayer(torch.nn.Module):
         for b in range(1, len(parent)):
             depth[b] = depth[self.bone_parents[b]] + 1
         self._level_bones = [
-            torch.tensor([b for b in range(len(depth)) if depth[b] == d]) for d in range(max(depth) + 1)
+            torch.tensor([b for b in range(len(depth)) if depth[b] == d])
+            for d in range(max(depth) + 1)
         ]
         # each bone's parent's position within the previous level
         self._level_parent_pos = [
@@ -202,7 +213,9 @@ class AnnyHand(HandModel):
         phenotype = dict(MEAN_ADULT_PHENOTYPE if phenotype is None else phenotype)
         self.layer = _AnnyLayer("anny-hand.R", "hand.R", phenotype)
         self.joint_names = list(ANNY_HAND_JOINTS)
-        self.register_buffer("_finger_idx", self.layer.bone_index(self.joint_names), persistent=False)
+        self.register_buffer(
+            "_finger_idx", self.layer.bone_index(self.joint_names), persistent=False
+        )
         self._wrist = self.layer.bone_labels.index("wrist.R")
         self.limits = JointLimits.for_anny(self.joint_names)
 
@@ -217,7 +230,9 @@ class AnnyHand(HandModel):
     def forward(self, hand_pose, global_orient, transl, vertex_ids=None) -> ModelOutput:
         batch = hand_pose.shape[0]
         if hand_pose.shape[1:] != (self.num_joints, 3):
-            raise ValueError(f"hand_pose must be (B, {self.num_joints}, 3), got {tuple(hand_pose.shape)}")
+            raise ValueError(
+                f"hand_pose must be (B, {self.num_joints}, 3), got {tuple(hand_pose.shape)}"
+            )
         rot = {self._finger_idx: as_rotmat(hand_pose, 3)}
         verts, pr, pt = self.layer.pose(rot, batch, vertex_ids)
         # Express everything in the wrist frame, then place that frame in the world.
@@ -245,8 +260,12 @@ class AnnyBody(BodyModel):
         self.body_joint_names = list(ANNY_BODY_JOINTS)
         self.hand_joint_names = list(ANNY_HAND_JOINTS)
         self.joint_names = self.layer.bone_labels
-        self.register_buffer("_body_idx", self.layer.bone_index(self.body_joint_names), persistent=False)
-        self.register_buffer("_hand_idx", self.layer.bone_index(self.hand_joint_names), persistent=False)
+        self.register_buffer(
+            "_body_idx", self.layer.bone_index(self.body_joint_names), persistent=False
+        )
+        self.register_buffer(
+            "_hand_idx", self.layer.bone_index(self.hand_joint_names), persistent=False
+        )
         self._wrist = self.layer.bone_labels.index("wrist.R")
         self.limits = JointLimits.for_anny(self.body_joint_names)
         self.hand_limits = JointLimits.for_anny(self.hand_joint_names)

@@ -145,7 +145,11 @@ class SmplxBody(BodyModel):
             raise ModelFileError(f"{ids_file}: vertex ids exceed the SMPL-X vertex count")
         self.body_joint_names = list(JOINT_NAMES[1:22])
         self.hand_joint_names = list(JOINT_NAMES[40:55])
-        b = torch.zeros(1, 10) if betas is None else torch.as_tensor(betas, dtype=torch.float32)[None]
+        b = (
+            torch.zeros(1, 10)
+            if betas is None
+            else torch.as_tensor(betas, dtype=torch.float32)[None]
+        )
         with torch.no_grad():
             shaped = self.smplx.v_template[None] + blend_shapes(b, self.smplx.shapedirs)
             joints = vertices2joints(self.smplx.J_regressor, shaped)
@@ -181,8 +185,12 @@ class SmplxBody(BodyModel):
             rot[:, 40:55] = as_rotmat(right_hand_pose, 3).to(dt)
         ids = slice(None) if vertex_ids is None else torch.as_tensor(vertex_ids, device=dev)
         pose_feature = (rot[:, 1:] - eye).reshape(b, -1)
-        posed = self.v_shaped[ids] + torch.einsum("bp,pvc->bvc", pose_feature, self.posedirs[:, ids])
-        j_posed, A = batch_rigid_transform(rot, self.j_rest.expand(b, -1, -1), self.smplx.parents, dtype=dt)
+        posed = self.v_shaped[ids] + torch.einsum(
+            "bp,pvc->bvc", pose_feature, self.posedirs[:, ids]
+        )
+        j_posed, A = batch_rigid_transform(
+            rot, self.j_rest.expand(b, -1, -1), self.smplx.parents, dtype=dt
+        )
         T = torch.einsum("vj,bjxy->bvxy", self.smplx.lbs_weights[ids], A)
         verts = (T[..., :3, :3] @ posed[..., None])[..., 0] + T[..., :3, 3]
         G = self.axis_fix.to(dt).expand(b, 3, 3)

@@ -73,7 +73,10 @@ def _join_components(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
     edges = [tuple(e) for e in edges]
     while True:
         a = sp.coo_matrix(
-            (np.ones(len(edges)), (np.array([e[0] for e in edges]), np.array([e[1] for e in edges]))),
+            (
+                np.ones(len(edges)),
+                (np.array([e[0] for e in edges]), np.array([e[1] for e in edges])),
+            ),
             shape=(n, n),
         )
         count, labels = connected_components(a, directed=False)
