@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import json
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -18,6 +20,7 @@ from flexgrasp.geometry.sdf import ExactSDF, SDFGrid
 from flexgrasp.models.anny_model import AnnyBody
 
 REPEATS = 7
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # for the tests' cupboard
 
 
 def _median_ms(fn) -> float:
@@ -63,16 +66,10 @@ def bench_body(batch: int = 500) -> float:
 
 
 def cupboard() -> list[trimesh.Trimesh]:
-    boxes = [((0.015, 0.4, 1.8), (-0.3925, 0, 0.9)), ((0.015, 0.4, 1.8), (0.3925, 0, 0.9)),
-             ((0.8, 0.015, 1.8), (0, 0.1925, 0.9)), ((0.8, 0.4, 0.01), (0, 0, 0.005)),
-             ((0.8, 0.4, 0.02), (0, 0, 0.6)), ((0.8, 0.4, 0.01), (0, 0, 1.2)),
-             ((0.8, 0.4, 0.01), (0, 0, 1.795))]  # fmt: skip
-    parts = []
-    for ext, c in boxes:
-        b = trimesh.creation.box(extents=ext)
-        b.apply_translation(c)
-        parts.append(b)
-    return parts
+    """The test suite's 0.8 x 0.4 x 1.8 m cupboard with 1-2 cm panels."""
+    from tests.conftest import make_cupboard
+
+    return make_cupboard()
 
 
 def bench_sdf(count: int = 1_000_000) -> float:

@@ -41,11 +41,15 @@ def cupboard_reference_sdf(points: np.ndarray) -> np.ndarray:
     return np.min([box_sdf(points, e, c) for e, c in CUPBOARD_BOXES], axis=0)
 
 
-@pytest.fixture(scope="session")
-def cupboard_meshes():
+def make_cupboard() -> list[trimesh.Trimesh]:
     parts = []
     for extents, centre in CUPBOARD_BOXES:
         b = trimesh.creation.box(extents=extents)
         b.apply_translation(centre)
         parts.append(b)
     return parts
+
+
+@pytest.fixture(scope="session")
+def cupboard_meshes():
+    return make_cupboard()

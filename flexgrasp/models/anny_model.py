@@ -270,7 +270,6 @@ class AnnyBody(BodyModel):
         self.limits = JointLimits.for_anny(self.body_joint_names)
         self.hand_limits = JointLimits.for_anny(self.hand_joint_names)
         self._subsample_count = subsample_vertices
-        self._vertex_sets: BodyVertexSets | None = None
         self._hand_model: AnnyHand | None = None
 
     @property
@@ -310,12 +309,6 @@ class AnnyBody(BodyModel):
         if self._hand_model is None:
             self._hand_model = AnnyHand(self.phenotype).to(self.layer.rest_vertices.device)
         return self._hand_model
-
-    @property
-    def vertex_sets(self) -> BodyVertexSets:
-        if self._vertex_sets is None:
-            self._vertex_sets = self._compute_vertex_sets()
-        return self._vertex_sets
 
     def _compute_vertex_sets(self) -> BodyVertexSets:
         hand = self.make_hand_model()

@@ -131,8 +131,16 @@ class BodyModel(ABC, torch.nn.Module):
     def num_vertices(self) -> int: ...
 
     @property
+    def vertex_sets(self) -> BodyVertexSets:
+        """Named vertex sets, computed once from the template and cached."""
+        cached = self.__dict__.get("_vertex_sets_cache")
+        if cached is None:
+            cached = self._compute_vertex_sets()
+            self.__dict__["_vertex_sets_cache"] = cached
+        return cached
+
     @abstractmethod
-    def vertex_sets(self) -> BodyVertexSets: ...
+    def _compute_vertex_sets(self) -> BodyVertexSets: ...
 
     @abstractmethod
     def forward(

@@ -159,7 +159,6 @@ class SmplxBody(BodyModel):
         self.register_buffer("posedirs", self.smplx.posedirs.reshape(-1, n_v, 3))  # (P, V, 3)
         self.register_buffer("axis_fix", _Y_UP_TO_Z_UP.clone())
         self._subsample_count = subsample_vertices
-        self._vertex_sets: BodyVertexSets | None = None
         self._hand: ManoHand | None = None
 
     @property
@@ -210,12 +209,6 @@ class SmplxBody(BodyModel):
         if self._hand is None:
             self._hand = ManoHand(self._mano_file).to(self.v_shaped.device)
         return self._hand
-
-    @property
-    def vertex_sets(self) -> BodyVertexSets:
-        if self._vertex_sets is None:
-            self._vertex_sets = self._compute_vertex_sets()
-        return self._vertex_sets
 
     def _compute_vertex_sets(self) -> BodyVertexSets:
         verts = self.v_shaped.cpu().numpy().astype(np.float64)  # template frame: y up, faces +z
