@@ -70,12 +70,6 @@ _HAND_BONES = set(ANNY_HAND_JOINTS) | {"wrist.R"}
 
 @functools.lru_cache(maxsize=4)
 def _load_anny(rig: str, topology: str):
-    try:  # anny imports NVIDIA warp, which prints a banner and CUDA warnings on stdout
-        import warp
-
-        warp.config.quiet = True
-    except ImportError:
-        pass
     import anny
 
     return anny.Anny(rig=rig, topology=topology, pose_parameterization="local-bone").to(
