@@ -127,9 +127,7 @@ class SDFGrid(torch.nn.Module):
         self.exact = exact
         self.refine_m = float(refine_m)
         self.register_buffer("values", values.float()[None, None])  # (1, 1, D, H, W)
-        shape = torch.tensor(values.shape[::-1], dtype=torch.float32)  # (nx, ny, nz)
         self.register_buffer("origin", torch.as_tensor(origin, dtype=torch.float32))
-        self.register_buffer("extent", (shape - 1) * float(voxel))
         self.voxel = float(voxel)
 
     @classmethod

@@ -25,7 +25,12 @@ from flexgrasp.models.base import (
     as_rotmat,
 )
 from flexgrasp.models.joint_limits import JointLimits
-from flexgrasp.models.vertex_sets import head_gaze_points, lowest_vertices, subsample_mesh
+from flexgrasp.models.vertex_sets import (
+    head_gaze_points,
+    lowest_vertices,
+    subsample_mesh,
+    wrist_region,
+)
 
 _SIDE_BODY = [
     "upperleg01",
@@ -160,20 +165,9 @@ class _AnnyLayer(torch.nn.Module):
         heads (B, bones, 3)."""
         dev, dt = self.rest_vertices.device, self.rest_vertices.dtype
         n_b = len(self.bone_labels)
-        rot = torch.eye(3, device=dev, dtype=dt).expand(batch, n_b, 3, 3)
-        if rotations:
-            parts = [rot]
-            idx_all = []
-            for idx, r in rotations.items():
-                idx_all.append(idx.to(dev))
-                parts.append(r.to(dt))
-            idx_cat = torch.cat(idx_all)
-            mask = torch.zeros(n_b, dtype=torch.bool, device=dev)
-            mask[idx_cat] = True
-            full = torch.cat(parts[1:], 1)  # (B, n, 3, 3) in idx_cat order
-            slot = torch.zeros(n_b, dtype=torch.long, device=dev)
-            slot[idx_cat] = torch.arange(len(idx_cat), device=dev) + 1
-            rot = torch.cat([rot[:, :1], full], 1)[:, slot]  # slot 0 = identity
+        rot = torch.eye(3, device=dev, dtype=dt).repeat(batch, n_b, 1, 1)
+        for idx, r in (rotations or {}).items():
+            rot[:, idx.to(dev)] = r.to(dt)
         pr, pt = self.kinematics(rot)
         # skinning transforms T_c = W_c P_c^-1
         rest_r, rest_t = self.rest_bone_poses[:, :3, :3], self.rest_bone_poses[:, :3, 3]
@@ -322,9 +316,7 @@ class AnnyBody(BodyModel):
         if (right_hand < 0).any():
             raise RuntimeError("anny hand vertices missing from the body mesh")
         hand_cols = [labels.index(b) for b in _HAND_BONES]
-        outside_hand = 1.0 - weights[right_hand][:, hand_cols].sum(1)
-        near_wrist = np.linalg.norm(verts[right_hand] - joints[self._wrist], axis=1) < 0.025
-        wrist = np.flatnonzero((outside_hand > 1e-3) | near_wrist)
+        wrist = wrist_region(verts, weights, right_hand, hand_cols, joints[self._wrist])
 
         head_ids = np.flatnonzero(dominant == labels.index("head"))
         eye_center = 0.5 * (joints[labels.index("eye.L")] + joints[labels.index("eye.R")])

@@ -18,7 +18,12 @@ import torch
 
 from flexgrasp.errors import ModelFileError
 from flexgrasp.models.base import BodyModel, BodyVertexSets, HandModel, ModelOutput, as_rotmat
-from flexgrasp.models.vertex_sets import head_gaze_points, lowest_vertices, subsample_mesh
+from flexgrasp.models.vertex_sets import (
+    head_gaze_points,
+    lowest_vertices,
+    subsample_mesh,
+    wrist_region,
+)
 
 # SMPL-X joint indices (smplx.joint_names.JOINT_NAMES)
 _PELVIS, _HEAD, _RIGHT_WRIST, _LEFT_EYE, _RIGHT_EYE = 0, 15, 21, 23, 24
@@ -217,9 +222,8 @@ class SmplxBody(BodyModel):
         dominant = weights.argmax(1)
         up, forward = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
         rh = self._right_hand_ids
-        hand_w = weights[rh][:, [_RIGHT_WRIST, *_RIGHT_HAND_JOINTS]].sum(1)
-        near_wrist = np.linalg.norm(verts[rh] - joints[_RIGHT_WRIST], axis=1) < 0.025
-        wrist = np.flatnonzero((1.0 - hand_w > 1e-3) | near_wrist)
+        hand_cols = [_RIGHT_WRIST, *_RIGHT_HAND_JOINTS]
+        wrist = wrist_region(verts, weights, rh, hand_cols, joints[_RIGHT_WRIST])
         head_ids = np.flatnonzero(dominant == _HEAD)
         if len(head_ids) < 2:
             head_ids = np.arange(len(verts))

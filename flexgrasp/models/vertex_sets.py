@@ -92,6 +92,21 @@ def _join_components(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
         edges.append((min(i, o), max(i, o)))
 
 
+def wrist_region(
+    vertices: np.ndarray,
+    weights: np.ndarray,
+    hand_ids: np.ndarray,
+    hand_joint_cols: list[int],
+    wrist_joint: np.ndarray,
+    radius_m: float = 0.025,
+) -> np.ndarray:
+    """Positions within ``hand_ids`` of the wrist region: hand vertices the body also skins to
+    non-hand joints (where body and hand models disagree) or within ``radius_m`` of the wrist."""
+    outside_hand = 1.0 - weights[hand_ids][:, hand_joint_cols].sum(1)
+    near = np.linalg.norm(vertices[hand_ids] - wrist_joint, axis=1) < radius_m
+    return np.flatnonzero((outside_hand > 1e-3) | near).astype(np.int64)
+
+
 def lowest_vertices(vertices: np.ndarray, up: np.ndarray, band_m: float, candidates: np.ndarray):
     """Candidate vertex ids whose height along ``up`` is within ``band_m`` of the lowest."""
     h = vertices[candidates] @ up
