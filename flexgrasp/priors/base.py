@@ -1,0 +1,84 @@
+"""Interfaces of the frozen generative priors the search composes.
+
+The search only sees these: a pose prior (latent v -> body joint rotations), a pose-ground
+prior (body pose -> pelvis pitch and roll w.r.t. the floor, plus a height), and a grasp
+prior. Each backend (anny defaults, VPoser / GrabNet files) implements them.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import torch
+
+
+class PosePrior(ABC, torch.nn.Module):
+    """A generative model of body poses: latent v (B, D) <-> pose (B, J, 3) axis-angle (radians)
+    in the body model's joint frames, for the joints named in ``joint_names``."""
+
+    latent_dim: int
+    joint_names: list[str]
+
+    @abstractmethod
+    def decode(self, latent: torch.Tensor) -> torch.Tensor:
+        """latent (B, D) -> body pose (B, J, 3) axis-angle; differentiable."""
+
+    @abstractmethod
+    def encode(self, pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """pose (B, J, 3) -> posterior mean and standard deviation, each (B, D)."""
+
+    def sample(self, count: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """(count, J, 3) poses decoded from latents drawn from N(0, I)."""
+        device = next(self.parameters()).device
+        latent = torch.randn(count, self.latent_dim, generator=generator).to(device)
+        with torch.no_grad():
+            return self.decode(latent)
+
+
+@dataclass
+class GroundPose:
+    """Pelvis orientation relative to the floor predicted from a body pose.
+
+    pitch: (B,) radians about the body's x axis (positive tips the head forward, towards -y);
+    roll: (B,) radians about the body's y axis; height: (B,) pelvis height above the floor (m).
+    """
+
+    pitch: torch.Tensor
+    roll: torch.Tensor
+    height: torch.Tensor
+
+
+class PoseGroundPrior(ABC, torch.nn.Module):
+    """body pose (B, J, 3) -> :class:`GroundPose`. Only the yaw stays free in the search."""
+
+    @abstractmethod
+    def forward(self, pose: torch.Tensor) -> GroundPose: ...
+
+
+def axis_rotation(angle: torch.Tensor, axis: int) -> torch.Tensor:
+    """(B,) radians -> (B, 3, 3) rotation about the world axis 0 (x), 1 (y) or 2 (z)."""
+    c, s = torch.cos(angle), torch.sin(angle)
+    one, zero = torch.ones_like(angle), torch.zeros_like(angle)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    rows = [[zero, zero, zero] for _ in range(3)]
+    rows[axis][axis] = one
+    rows[i][i], rows[j][j], rows[i][j], rows[j][i] = c, c, -s, s
+    return torch.stack([torch.stack(r, -1) for r in rows], -2)
+
+
+def ground_orientation(
+    pitch: torch.Tensor, roll: torch.Tensor, yaw: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Global body orientation (B, 3, 3) = Rz(yaw) Ry(roll) Rx(pitch); radians."""
+    rot = axis_rotation(roll, 1) @ axis_rotation(pitch, 0)
+    return rot if yaw is None else axis_rotation(yaw, 2) @ rot
+
+
+def pitch_roll_from_up(up_body: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The (pitch, roll) of :func:`ground_orientation` that turns ``up_body`` (B, 3), the floor's
+    upward normal expressed in the body's frame, into the world's +z."""
+    u = torch.nn.functional.normalize(up_body, dim=-1)
+    pitch = torch.atan2(u[:, 1], u[:, 2])
+    roll = torch.atan2(-u[:, 0], torch.hypot(u[:, 1], u[:, 2]))
+    return pitch, roll
