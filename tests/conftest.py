@@ -53,3 +53,10 @@ def make_cupboard() -> list[trimesh.Trimesh]:
 @pytest.fixture(scope="session")
 def cupboard_meshes():
     return make_cupboard()
+
+
+@pytest.fixture(scope="session")
+def pose_checks(anny_body):
+    from flexgrasp.models.pose_checks import PoseChecks
+
+    return PoseChecks.for_anny(anny_body)

@@ -96,3 +96,95 @@ def write_mano_smplx_ids(path: Path, seed: int = 2) -> Path:
     with open(path, "wb") as f:
         pickle.dump(ids, f, protocol=2)
     return path
+
+
+def _bn(rng, prefix: str, n: int) -> dict:
+    import torch
+
+    return {
+        f"{prefix}.weight": torch.tensor(rng.uniform(0.5, 1.5, n), dtype=torch.float32),
+        f"{prefix}.bias": torch.tensor(rng.normal(0, 0.1, n), dtype=torch.float32),
+        f"{prefix}.running_mean": torch.tensor(rng.normal(0, 0.1, n), dtype=torch.float32),
+        f"{prefix}.running_var": torch.tensor(rng.uniform(0.5, 1.5, n), dtype=torch.float32),
+        f"{prefix}.num_batches_tracked": torch.tensor(100),
+    }
+
+
+def _linear(rng, prefix: str, n_in: int, n_out: int) -> dict:
+    import torch
+
+    return {
+        f"{prefix}.weight": torch.tensor(rng.normal(0, n_in**-0.5, (n_out, n_in)),
+                                         dtype=torch.float32),
+        f"{prefix}.bias": torch.tensor(rng.normal(0, 0.05, n_out), dtype=torch.float32),
+    }  # fmt: skip
+
+
+def write_vposer_v2(folder: Path, seed: int = 0, latent: int = 32, neurons: int = 512) -> Path:
+    """A V02_05-layout experiment folder: V02_05.yaml + snapshots/*.ckpt (Lightning layout,
+    keys prefixed ``vp_model.``). Returns the folder."""
+    import torch
+
+    rng = np.random.default_rng(seed)
+    sd = {}
+    sd |= _bn(rng, "encoder_net.1", 63)
+    sd |= _linear(rng, "encoder_net.2", 63, neurons)
+    sd |= _bn(rng, "encoder_net.4", neurons)
+    sd |= _linear(rng, "encoder_net.6", neurons, neurons)
+    sd |= _linear(rng, "encoder_net.7", neurons, neurons)
+    sd |= _linear(rng, "encoder_net.8.mu", neurons, latent)
+    sd |= _linear(rng, "encoder_net.8.logvar", neurons, latent)
+    sd |= _linear(rng, "decoder_net.0", latent, neurons)
+    sd |= _linear(rng, "decoder_net.3", neurons, neurons)
+    sd |= _linear(rng, "decoder_net.5", neurons, 126)
+    (folder / "snapshots").mkdir(parents=True, exist_ok=True)
+    (folder / "V02_05.yaml").write_text(
+        f"model_params:\n  num_neurons: {neurons}\n  latentD: {latent}\n"
+    )
+    ckpt = {"epoch": 13, "state_dict": {f"vp_model.{k}": v for k, v in sd.items()}}
+    torch.save(ckpt, folder / "snapshots" / "V02_05_epoch=13_val_loss=0.03.ckpt")
+    return folder
+
+
+def write_pgp(path: Path, seed: int = 0) -> Path:
+    """The official pose-ground prior layout: fc1 (63 -> 32), fc2 (32 -> 3)."""
+    import torch
+
+    rng = np.random.default_rng(seed)
+    torch.save(_linear(rng, "fc1", 63, 32) | _linear(rng, "fc2", 32, 3), path)
+    return path
+
+
+def _resblock(rng, prefix: str, n_in: int, n_out: int, hidden: int = 256) -> dict:
+    sd = _linear(rng, f"{prefix}.fc1", n_in, hidden) | _bn(rng, f"{prefix}.bn1", hidden)
+    sd |= _linear(rng, f"{prefix}.fc2", hidden, n_out) | _bn(rng, f"{prefix}.bn2", n_out)
+    if n_in != n_out:
+        sd |= _linear(rng, f"{prefix}.fc3", n_in, n_out)
+    return sd
+
+
+def write_grabnet(folder: Path, seed: int = 0) -> Path:
+    """GrabNet's released files: coarsenet.pt and refinenet.pt (plain state dicts with the
+    layer names and sizes of DESIGN.md section 4; refinenet.pt also holds rhm_train.* MANO
+    buffers) and bps.npz (key 'basis', (4096, 3) float64 in a 0.15 m ball)."""
+    import torch
+
+    rng = np.random.default_rng(seed)
+    folder.mkdir(parents=True, exist_ok=True)
+    c = _bn(rng, "enc_bn1", 4108) | _resblock(rng, "enc_rb1", 4108, 512)
+    c |= _resblock(rng, "enc_rb2", 4620, 512)
+    c |= _linear(rng, "enc_mu", 512, 16) | _linear(rng, "enc_var", 512, 16)
+    c |= _bn(rng, "dec_bn1", 4096) | _resblock(rng, "dec_rb1", 4112, 512)
+    c |= _resblock(rng, "dec_rb2", 4624, 512)
+    c |= _linear(rng, "dec_pose", 512, 96) | _linear(rng, "dec_trans", 512, 3)
+    torch.save(c, folder / "coarsenet.pt")
+    r = _bn(rng, "bn1", 778) | _resblock(rng, "rb1", 877, 512)
+    r |= _resblock(rng, "rb2", 1389, 512) | _resblock(rng, "rb3", 1389, 512)
+    r |= _linear(rng, "out_p", 512, 96) | _linear(rng, "out_t", 512, 3)
+    r["rhm_train.v_template"] = torch.zeros(778, 3)
+    r["rhm_train.faces_tensor"] = torch.zeros(1538, 3, dtype=torch.long)
+    torch.save(r, folder / "refinenet.pt")
+    d = rng.normal(size=(4096, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    np.savez(folder / "bps.npz", basis=d * 0.15 * rng.random((4096, 1)) ** (1 / 3))
+    return folder

@@ -34,8 +34,10 @@ ANNY_PARTS: dict[str, tuple[str, ...]] = {
     "foot": ("foot", "toe"),
 }
 _SIDED = ("upperarm", "forearm", "hand", "thigh", "shank", "foot")
-_CHAIN = [("torso", "head"), ("torso", "upperarm"), ("upperarm", "forearm"),
-          ("forearm", "hand"), ("torso", "thigh"), ("thigh", "shank"), ("shank", "foot")]  # fmt: skip
+_CHAIN = [
+    ("torso", "head"), ("torso", "upperarm"), ("upperarm", "forearm"), ("forearm", "hand"),
+    ("torso", "thigh"), ("thigh", "shank"), ("shank", "foot"),
+]  # fmt: skip
 #: inner capsules: (owner part, joint A, joint B); a joint is a bone head or a mean of heads
 ANNY_CAPSULES: list[tuple[str, tuple[str, ...], tuple[str, ...]]] = [
     ("torso", ("spine05",), ("neck01",)),
@@ -165,6 +167,13 @@ class PoseChecks:
         b = torch.stack([joints[:, ids].mean(1) for ids in self._cap_b], 1)
         return a, b
 
+    def self_penetration_penalty(self, points: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
+        """(B,) sum of squared intrusions (m^2) into non-adjacent inner capsules; differentiable."""
+        p0, p1 = self._capsule_axes(joints)
+        depth = self.capsule_radii.to(points) - _segment_distance(points, p0, p1)
+        depth = depth * self._forbidden.to(points)
+        return depth.clamp_min(0).square().sum(dim=(1, 2))
+
     def self_penetration_depth(self, points: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
         """points (B, K, 3) posed checked vertices, joints (B, bones, 3) -> (B,) deepest
         intrusion (m) of a vertex into a non-adjacent part's inner capsule (0: none)."""
@@ -194,6 +203,7 @@ def find_support(
     down_guess: np.ndarray,
     contact_band_m: float = 0.02,
     max_steps: int = 25,
+    margin_m: float = 0.0,
 ) -> tuple[Support, np.ndarray]:
     """Rest a body (points (K, 3), centre of mass (3,)) on the floor.
 
@@ -201,7 +211,8 @@ def find_support(
     ``down_guess``); the contacts are the points within ``contact_band_m`` of it. If the centre
     of mass projects into their support polygon the body stands (a person balances small
     offsets); otherwise it tips onto the convex-hull facet that a ray from the centre of
-    mass along "down" meets, and the test repeats.
+    mass along "down" meets, and the test repeats. ``margin_m`` > 0 asks for the centre of
+    mass to lie that far inside the polygon (a robust stance).
 
     Returns the :class:`Support` and the (K,) boolean contact mask.
     """
@@ -216,7 +227,7 @@ def find_support(
     for _ in range(max_steps):
         depth = points @ g
         contact = depth >= depth.max() - contact_band_m
-        if com_over_support(com, points[contact], -g):
+        if com_over_support(com, points[contact], -g, tol_m=-margin_m):
             stable = True
             break
         ng = normals @ g

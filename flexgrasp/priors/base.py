@@ -82,3 +82,37 @@ def pitch_roll_from_up(up_body: torch.Tensor) -> tuple[torch.Tensor, torch.Tenso
     pitch = torch.atan2(u[:, 1], u[:, 2])
     roll = torch.atan2(-u[:, 0], torch.hypot(u[:, 1], u[:, 2]))
     return pitch, roll
+
+
+@dataclass
+class Grasp:
+    """A right-hand grasp in the object's frame (metres, radians).
+
+    hand_pose: (B, Jh, 3) finger joints, axis-angle in the hand model's joint frames;
+    global_orient: (B, 3, 3) world rotation of the hand's wrist frame;
+    transl: (B, 3) wrist joint position; vertices: (B, Vh, 3) hand vertices.
+    """
+
+    hand_pose: torch.Tensor
+    global_orient: torch.Tensor
+    transl: torch.Tensor
+    vertices: torch.Tensor
+
+
+class GraspPrior(ABC, torch.nn.Module):
+    """A generative model of right-hand grasps around an object.
+
+    ``prepare(object_vertices)`` encodes the object once (object frame); ``decode(latent,
+    alpha, prepared)`` returns :class:`Grasp` for latents (B, D) and approach rotations alpha
+    (B, 3) axis-angle: the object is rotated by alpha before it is encoded and the predicted
+    hand is rotated back by alpha^-1, so alpha chooses where the hand comes from. Differentiable
+    with respect to both latent and alpha.
+    """
+
+    latent_dim: int
+
+    @abstractmethod
+    def prepare(self, object_vertices: torch.Tensor): ...
+
+    @abstractmethod
+    def decode(self, latent: torch.Tensor, alpha: torch.Tensor, prepared) -> Grasp: ...

@@ -194,7 +194,10 @@ def load_vposer(path: str | Path) -> PoseVAE:
     state = {k[len("vp_model.") :]: v for k, v in state.items() if k.startswith("vp_model.")}
     # The released encoder starts with a flatten layer at index 0, like ours.
     model = PoseVAE(SMPLX_BODY_JOINTS, latent_dim, num_neurons, "rot6d")
-    missing, unexpected = model.load_state_dict(state, strict=False)
+    try:
+        missing, unexpected = model.load_state_dict(state, strict=False)
+    except RuntimeError as exc:  # shape mismatch
+        raise ModelFileError(f"{ckpt} does not match VPoser v2: {exc}") from None
     missing = [k for k in missing if not k.endswith("num_batches_tracked")]
     if missing or unexpected:
         raise ModelFileError(

@@ -353,6 +353,7 @@ def filter_poses(
     specs: list[SupportSpec],
     global_orient: torch.Tensor | None = None,
     max_penetration_m: float = 0.0,
+    balance_margin_m: float = 0.01,
 ) -> Accepted:
     """Keep the poses of a batch that are free of self-penetration and rest stably on the
     support parts of their :class:`SupportSpec`.
@@ -371,7 +372,8 @@ def filter_poses(
             stats["self_penetration"] += 1
             continue
         pts, c = points[i].double().numpy(), com[i].double().numpy()
-        support, contact = find_support(pts, c, np.array([0.0, 0.0, -1.0]))
+        support, contact = find_support(pts, c, np.array([0.0, 0.0, -1.0]),
+                                        margin_m=balance_margin_m)  # fmt: skip
         if not support.balanced:
             stats["unbalanced"] += 1
             continue

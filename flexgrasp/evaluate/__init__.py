@@ -1,0 +1,1 @@
+"""Evaluation: metrics of priors and results, and their reports."""

@@ -1,0 +1,264 @@
+"""`flexgrasp train pose-prior`: build the anny pose corpus and train the pose VAE and the
+pose-ground prior on it, reproducibly from one seed.
+
+Corpus = the posture families of :mod:`flexgrasp.train.pose_corpus` (rejection-sampled and
+balanced) + the DeepMimic clips retargeted to anny (:mod:`flexgrasp.train.deepmimic`), both
+passed through the same self-penetration and support checks. The floor orientation of each
+kept pose (the stable resting plane) is the pose-ground prior's target.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import roma
+import torch
+
+from flexgrasp.models.pose_checks import PoseChecks
+from flexgrasp.priors.pose_ground import PoseGroundMLP
+from flexgrasp.priors.vposer import PoseVAE
+from flexgrasp.train.pose_corpus import (
+    ANY_STANCE,
+    FAMILIES,
+    balance,
+    filter_poses,
+    sample_family,
+)
+
+DATA_DIR = Path(__file__).resolve().parent.parent / "data"
+POSE_PRIOR_FILE = DATA_DIR / "anny_pose_prior.pt"
+POSE_GROUND_FILE = DATA_DIR / "anny_pose_ground.pt"
+
+
+@dataclass
+class PosePriorTraining:
+    """Settings of ``flexgrasp train pose-prior`` (the shipped weights use the defaults)."""
+
+    seed: int = 0
+    per_family: int = 1200  # accepted poses per posture family
+    batch: int = 256  # candidates per rejection round
+    max_rounds: int = 40  # rounds per family before giving up on its quota
+    use_mocap: bool = True
+    retarget_iters: int = 300
+    latent_dim: int = 32
+    num_neurons: int = 512
+    kl_weight: float = 0.005
+    penetration_weight: float = 1e4  # on squared intrusions (m^2) of decoded prior samples
+    vae_epochs: int = 300
+    augment_samples: int = 20000  # prior samples the pose-ground prior also learns to rest
+    pgp_hidden: int = 64
+    pgp_epochs: int = 600
+    holdout: float = 0.1
+
+
+def build_corpus(body, cfg: PosePriorTraining, log=print) -> dict[str, torch.Tensor | list]:
+    """Poses (N, 33, 3), pitch, roll, height (N,), family index (N,) and the family names."""
+    rng = np.random.default_rng(cfg.seed)
+    torch.manual_seed(cfg.seed)
+    checks = PoseChecks.for_anny(body)
+    names = [f.name for f in FAMILIES]
+    parts = {k: [] for k in ("pose", "pitch", "roll", "height", "family")}
+    stats = {}
+
+    def add(acc, family):
+        parts["pose"].append(acc.pose)
+        parts["pitch"].append(acc.pitch)
+        parts["roll"].append(acc.roll)
+        parts["height"].append(acc.height)
+        parts["family"].append(torch.full((len(acc.pose),), family, dtype=torch.long))
+
+    for fi, family in enumerate(FAMILIES):
+        t0, got, tried = time.perf_counter(), 0, 0
+        for _ in range(cfg.max_rounds):
+            pose, flat, specs = sample_family(
+                family, body.body_joint_names, body.limits, cfg.batch, rng
+            )
+            pose, orient = balance(checks, pose, flat, specs)
+            acc = filter_poses(checks, pose, specs, orient)
+            take = min(len(acc.pose), cfg.per_family - got)
+            acc.pose, acc.pitch, acc.roll, acc.height = (
+                x[:take] for x in (acc.pose, acc.pitch, acc.roll, acc.height)
+            )
+            add(acc, fi)
+            got, tried = got + take, tried + cfg.batch
+            if got >= cfg.per_family:
+                break
+        stats[family.name] = {"accepted": got, "candidates": tried}
+        log(f"  {family.name}: {got} poses from {tried} candidates "
+            f"({time.perf_counter() - t0:.0f} s)")  # fmt: skip
+    if cfg.use_mocap:
+        from flexgrasp.train.deepmimic import deepmimic_kinematics, retarget_to_anny
+
+        t0 = time.perf_counter()
+        pose = retarget_to_anny(body, deepmimic_kinematics(), cfg.retarget_iters)
+        flat = torch.zeros(len(pose), 2, dtype=torch.bool)
+        specs = [ANY_STANCE] * len(pose)
+        pose, orient = balance(checks, pose, flat, specs)
+        acc = filter_poses(checks, pose, specs, orient)
+        names.append("mocap")
+        add(acc, len(names) - 1)
+        stats["mocap"] = {"accepted": len(acc.pose), "candidates": len(pose)}
+        log(f"  mocap (DeepMimic, retargeted): {len(acc.pose)} of {len(pose)} frames kept "
+            f"({time.perf_counter() - t0:.0f} s)")  # fmt: skip
+    corpus = {k: torch.cat(v) for k, v in parts.items()}
+    corpus["family_names"] = names
+    corpus["stats"] = stats
+    return corpus
+
+
+def split(n: int, holdout: float, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    perm = torch.randperm(n, generator=torch.Generator().manual_seed(seed))
+    k = max(1, int(round(holdout * n)))
+    return perm[k:], perm[:k]
+
+
+def train_pose_vae(
+    poses: torch.Tensor, body, cfg: PosePriorTraining, checks: PoseChecks | None = None, log=print
+) -> PoseVAE:
+    """Box-output VAE over anny's body joints: rotation-matrix reconstruction + KL, and a
+    self-penetration penalty on poses decoded from N(0, I) (so that sampling stays clean)."""
+    torch.manual_seed(cfg.seed)
+    model = PoseVAE(body.body_joint_names, cfg.latent_dim, cfg.num_neurons, "box", body.limits)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3, weight_decay=1e-5)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.vae_epochs)
+    target = roma.rotvec_to_rotmat(poses)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    model.train()
+    step = 0
+    for epoch in range(cfg.vae_epochs):
+        perm = torch.randperm(len(poses), generator=gen)
+        total = 0.0
+        for i in range(0, len(poses), 256):
+            idx = perm[i : i + 256]
+            if len(idx) < 2:
+                continue
+            recon, mu, std = model(poses[idx])
+            rec = (roma.rotvec_to_rotmat(recon) - target[idx]).square().sum((-1, -2, -3)).mean()
+            kl = 0.5 * (mu.square() + std.square() - 2 * std.clamp_min(1e-6).log() - 1).sum(-1)
+            loss = rec + cfg.kl_weight * kl.mean()
+            step += 1
+            if checks is not None and cfg.penetration_weight > 0 and step % 4 == 0:
+                z = torch.randn(128, cfg.latent_dim, generator=gen)
+                out = body(model.decode(z), vertex_ids=checks.vertex_ids)
+                pen = checks.self_penetration_penalty(out.vertices, out.joints).mean()
+                loss = loss + cfg.penetration_weight * pen
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        sched.step()
+        if epoch % 25 == 0 or epoch == cfg.vae_epochs - 1:
+            log(f"  VAE epoch {epoch}: loss {total / len(poses):.4f}")
+    return model.eval().requires_grad_(False)
+
+
+def train_pose_ground(
+    poses: torch.Tensor, pitch: torch.Tensor, roll: torch.Tensor, height: torch.Tensor,
+    cfg: PosePriorTraining, log=print,
+) -> PoseGroundMLP:  # fmt: skip
+    """fc1/fc2 MLP regressing (pitch, roll, height) with a Huber loss (radians, metres)."""
+    torch.manual_seed(cfg.seed)
+    model = PoseGroundMLP(poses.shape[1], cfg.pgp_hidden)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.pgp_epochs)
+    target = torch.stack([pitch, roll, height], -1).float()
+    gen = torch.Generator().manual_seed(cfg.seed + 1)
+    for epoch in range(cfg.pgp_epochs):
+        perm = torch.randperm(len(poses), generator=gen)
+        for i in range(0, len(poses), 256):
+            idx = perm[i : i + 256]
+            g = model(poses[idx])
+            pred = torch.stack([g.pitch, g.roll, g.height], -1)
+            loss = torch.nn.functional.huber_loss(pred, target[idx], delta=0.05)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        sched.step()
+        if epoch % 100 == 0 or epoch == cfg.pgp_epochs - 1:
+            log(f"  pose-ground epoch {epoch}: loss {float(loss.detach()):.5f}")
+    return model.eval().requires_grad_(False)
+
+
+def rest_prior_samples(
+    vae: PoseVAE, pgp: PoseGroundMLP, checks: PoseChecks, count: int, seed: int
+) -> dict[str, torch.Tensor]:
+    """Decode ``count`` prior samples and find where each comes to rest on the floor, starting
+    from the pose-ground prior's orientation: more (pose, floor) pairs for that prior, on the
+    poses the search will actually visit."""
+    from flexgrasp.models.pose_checks import find_support
+    from flexgrasp.priors.base import ground_orientation, pitch_roll_from_up
+
+    gen = torch.Generator().manual_seed(seed + 2)
+    poses, pitch, roll, height = [], [], [], []
+    for i in range(0, count, 512):
+        with torch.no_grad():
+            pose = vae.decode(torch.randn(min(512, count - i), vae.latent_dim, generator=gen))
+            g = pgp(pose)
+            orient = ground_orientation(g.pitch, g.roll)
+        points, _, com = checks.pose(pose, global_orient=orient)
+        for k in range(len(pose)):
+            sup, _ = find_support(points[k].double().numpy(), com[k].double().numpy(),
+                                  np.array([0.0, 0.0, -1.0]))  # fmt: skip
+            if not sup.stable:
+                continue
+            up_body = orient[k].double().T @ torch.tensor(sup.up)
+            p, r = pitch_roll_from_up(up_body[None])
+            poses.append(pose[k])
+            pitch.append(float(p))
+            roll.append(float(r))
+            height.append(sup.height)
+    return {"pose": torch.stack(poses), "pitch": torch.tensor(pitch), "roll": torch.tensor(roll),
+            "height": torch.tensor(height)}  # fmt: skip
+
+
+def train_pose_prior(
+    body,
+    cfg: PosePriorTraining,
+    out_dir: Path = DATA_DIR,
+    log=print,
+    corpus_path: Path | None = None,
+) -> dict[str, Path]:
+    """Build the corpus (or reuse ``corpus_path``), train both priors, write them and the
+    corpus to ``out_dir``."""  # fmt: skip
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    if corpus_path is not None:
+        log(f"reusing the pose corpus {corpus_path}")
+        corpus = torch.load(corpus_path, weights_only=False)
+        corpus["pose"] = corpus["pose"].float()
+    else:
+        log("building the pose corpus")
+        corpus = build_corpus(body, cfg, log)
+    train_idx, test_idx = split(len(corpus["pose"]), cfg.holdout, cfg.seed)
+    log(f"corpus: {len(corpus['pose'])} poses ({len(test_idx)} held out)")
+    checks = PoseChecks.for_anny(body)
+    log("training the pose VAE")
+    vae = train_pose_vae(corpus["pose"][train_idx], body, cfg, checks, log)
+    log("training the pose-ground prior")
+    train = {k: corpus[k][train_idx] for k in ("pose", "pitch", "roll", "height")}
+    pgp = train_pose_ground(train["pose"], train["pitch"], train["roll"], train["height"], cfg, log)
+    if cfg.augment_samples:
+        log(f"resting {cfg.augment_samples} prior samples on the floor; pose-ground round 2")
+        extra = rest_prior_samples(vae, pgp, checks, cfg.augment_samples, cfg.seed)
+        both = {k: torch.cat([train[k].float(), extra[k].float()]) for k in train}
+        pgp = train_pose_ground(both["pose"], both["pitch"], both["roll"], both["height"], cfg,
+                                log)  # fmt: skip
+    meta = {"seed": cfg.seed, "settings": vars(cfg), "corpus_stats": corpus["stats"],
+            "family_names": corpus["family_names"], "body": "anny",
+            "phenotype": body.phenotype}  # fmt: skip
+    paths = {
+        "pose_prior": out_dir / POSE_PRIOR_FILE.name,
+        "pose_ground": out_dir / POSE_GROUND_FILE.name,
+        "corpus": out_dir / "anny_pose_corpus.pt",
+    }
+    vae.to_file(paths["pose_prior"], **meta)
+    pgp.to_file(paths["pose_ground"], **meta)
+    # float16 poses (< 1e-3 rad error) keep the shipped corpus small
+    torch.save({**corpus, "pose": corpus["pose"].half(), "test_idx": test_idx,
+                "train_idx": train_idx}, paths["corpus"])  # fmt: skip
+    log(f"done in {time.perf_counter() - t0:.0f} s")
+    return paths

@@ -1,0 +1,1 @@
+"""Seeing results: offscreen renders (no GPU, no display needed)."""

@@ -1,0 +1,121 @@
+"""Grasp prior: GrabNet-compatible networks and loaders, the rotated-object encoding, the
+grasp synthesizer and the hold test."""
+
+import numpy as np
+import pytest
+import roma
+import torch
+import trimesh
+from scipy.spatial import cKDTree
+
+from flexgrasp.errors import ModelFileError
+from flexgrasp.priors.grabnet import ObjectCode, ResBlock, load_grabnet
+from tests.synthetic_files import write_grabnet, write_mano_pkl
+
+
+def test_resblock_matches_grabnet_definition():
+    torch.manual_seed(0)
+    block = ResBlock(10, 6, 8).eval()
+    for bn in (block.bn1, block.bn2):
+        bn.running_mean.uniform_(-0.1, 0.1)
+        bn.running_var.uniform_(0.5, 1.5)
+    x = torch.randn(4, 10)
+
+    def bn(m, h):
+        return (h - m.running_mean) / torch.sqrt(m.running_var + m.eps) * m.weight + m.bias
+
+    def lrelu(h):
+        return torch.where(h > 0, h, 0.2 * h)
+
+    h = bn(block.bn2, block.fc2(lrelu(bn(block.bn1, block.fc1(x)))))
+    ref = lrelu(lrelu(block.fc3(x)) + h)
+    assert torch.allclose(block(x), ref, atol=1e-5)
+
+
+@pytest.fixture(scope="module")
+def grabnet(tmp_path_factory):
+    from flexgrasp.models.smplx_model import ManoHand
+
+    d = tmp_path_factory.mktemp("grabnet")
+    write_grabnet(d / "grabnet")
+    hand = ManoHand(write_mano_pkl(d / "MANO_RIGHT.pkl"))
+    return load_grabnet(d / "grabnet", hand), d
+
+
+def test_grabnet_loader_decodes_mano_grasps(grabnet):
+    prior, _ = grabnet
+    assert prior.latent_dim == 16 and prior.basis.shape == (4096, 3)
+    box = trimesh.creation.box((0.06, 0.06, 0.1))
+    code = prior.prepare(box.vertices, box.faces)
+    alpha = torch.tensor([[0.0, 0.0, 0.0], [0.3, -0.2, 1.0]], requires_grad=True)
+    g = prior.decode(torch.zeros(2, 16), alpha, code)
+    assert g.vertices.shape == (2, 778, 3) and g.hand_pose.shape == (2, 15, 3)
+    assert torch.isfinite(g.vertices).all()
+    g.vertices.sum().backward()
+    assert alpha.grad is not None and alpha.grad.abs().sum() > 0
+
+
+def test_grabnet_loader_errors(grabnet, tmp_path):
+    prior, d = grabnet
+    with pytest.raises(ModelFileError, match="missing"):
+        load_grabnet(tmp_path, prior.hand)
+    bad = tmp_path / "bad"
+    write_grabnet(bad)
+    sd = torch.load(bad / "coarsenet.pt")
+    sd["dec_pose.weight"] = torch.zeros(90, 512)
+    torch.save(sd, bad / "coarsenet.pt")
+    with pytest.raises(ModelFileError, match="layout"):
+        load_grabnet(bad, prior.hand)
+
+
+def test_rotated_basis_encoding_equals_rotated_object():
+    """BPS of the object rotated by alpha^-1 == distances at the basis rotated by alpha."""
+    mesh = trimesh.creation.icosphere(3, 0.04)
+    mesh.apply_scale((1.0, 1.5, 0.7))
+    code = ObjectCode.build(mesh.vertices, None, voxel_m=0.003)
+    basis = torch.randn(256, 3, generator=torch.Generator().manual_seed(0)) * 0.06
+    A = roma.rotvec_to_rotmat(torch.tensor([0.4, -0.9, 0.3]))
+    ours = code.distance(basis @ A.T)
+    rotated = (mesh.vertices - code.center.numpy()) @ A.numpy()  # alpha^-1 applied
+    ref, _ = cKDTree(rotated).query(basis.numpy())
+    err = np.abs(ours.numpy() - ref)
+    assert err.max() < 0.004 and err.mean() < 0.002  # trilinear error at 3 mm voxels
+
+
+def test_synthesized_grasps_touch_with_thumb_and_finger(anny_hand):
+    from flexgrasp.train.grasp_synthesis import (
+        GraspSynthesis,
+        HandRegions,
+        approach_frames,
+        object_sdf,
+        synthesize,
+    )
+
+    cube = trimesh.creation.box((0.05, 0.05, 0.05))
+    regions = HandRegions(anny_hand)
+    gen = torch.Generator().manual_seed(0)
+    d = torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.6, 0.6, 0.5]])
+    alpha = approach_frames(d, torch.zeros(4))
+    out = synthesize(anny_hand, regions, cube, object_sdf(cube, 0.003), alpha,
+                     GraspSynthesis(iters=200), gen)  # fmt: skip
+    assert out["keep"].sum() >= 3, out
+    kept = out["keep"]
+    assert (out["contact_m"][kept, 0] < 0.004).all()  # thumb
+    assert (out["max_penetration_m"][kept] < 0.005).all()
+    assert (out["approach_deg"][kept] < 35).all()
+
+
+def test_hold_test_squeeze_holds_and_no_hand_drops():
+    from flexgrasp.evaluate.hold import hold_test
+
+    cube = trimesh.creation.box((0.04, 0.04, 0.04)).vertices
+    # two jaws pressing 1 mm into opposite faces of the cube
+    left = trimesh.creation.box((0.02, 0.06, 0.06)).vertices + [-0.029, 0, 0]
+    right = trimesh.creation.box((0.02, 0.06, 0.06)).vertices + [0.029, 0, 0]
+    verts = np.concatenate([left, right])
+    parts = np.repeat([0, 1], len(left))
+    held, moved = hold_test(verts, parts, [cube])
+    assert held and moved < 0.01
+    far = verts + [0.0, 0.0, 0.5]
+    held, moved = hold_test(far, parts, [cube])
+    assert not held and moved > 0.5
