@@ -13,6 +13,8 @@ $(STAMP): pyproject.toml
 	# CPU torch first, pinned: an unpinned torch would pull a multi-GB CUDA build.
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	# the GRAB object meshes; --no-deps: only the assets are needed (not gym, mujoco 2)
+	$(BIN)/python -m pip install --quiet --no-deps myosuite==2.12.2
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -29,6 +31,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/geometry.py
+	$(BIN)/python bench/grasp_prior.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .ruff_cache

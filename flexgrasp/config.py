@@ -53,6 +53,27 @@ class ModelsConfig:
 
 
 @dataclass
+class PriorsConfig:
+    """Which priors to use: the embedded anny defaults (empty paths) or the released files.
+
+    Each path falls back to an environment variable (FLEXGRASP_VPOSER_PATH, FLEXGRASP_PGP_PATH,
+    FLEXGRASP_GRABNET_PATH). The released priors go with the SMPL-X + MANO backend.
+    """
+
+    vposer_path: str | None = None  # V02_05 folder (yaml + snapshots/*.ckpt) or a .ckpt
+    pgp_path: str | None = None  # pgp.pth of the official FLEX code
+    grabnet_path: str | None = None  # folder with coarsenet.pt, refinenet.pt, bps.npz
+
+    def resolved_path(self, name: str) -> str | None:
+        env = {
+            "vposer_path": "FLEXGRASP_VPOSER_PATH",
+            "pgp_path": "FLEXGRASP_PGP_PATH",
+            "grabnet_path": "FLEXGRASP_GRABNET_PATH",
+        }[name]
+        return getattr(self, name) or os.environ.get(env)
+
+
+@dataclass
 class GeometryConfig:
     obstacle_margin_m: float = 0.005  # obstacles thickened by 5 mm (paper)
     sdf_voxel_m: float = 0.01  # voxel of the optimizer's signed-distance grid
@@ -97,6 +118,7 @@ class EvalConfig:
 @dataclass
 class Config:
     models: ModelsConfig = field(default_factory=ModelsConfig)
+    priors: PriorsConfig = field(default_factory=PriorsConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     search: SearchConfig = field(default_factory=SearchConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)

@@ -74,6 +74,7 @@ def test_rotated_basis_encoding_equals_rotated_object():
     mesh.apply_scale((1.0, 1.5, 0.7))
     code = ObjectCode.build(mesh.vertices, None, voxel_m=0.003)
     basis = torch.randn(256, 3, generator=torch.Generator().manual_seed(0)) * 0.06
+    basis = basis[basis.norm(dim=1) < 0.15]  # inside the BPS ball, as GrabNet's basis
     A = roma.rotvec_to_rotmat(torch.tensor([0.4, -0.9, 0.3]))
     ours = code.distance(basis @ A.T)
     rotated = (mesh.vertices - code.center.numpy()) @ A.numpy()  # alpha^-1 applied

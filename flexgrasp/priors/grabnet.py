@@ -148,12 +148,23 @@ class ObjectCode:
         axis = -half + voxel_m * np.arange(n)
         gz, gy, gx = np.meshgrid(axis, axis, axis, indexing="ij")
         lattice = np.stack([gx, gy, gz], -1).reshape(-1, 3)
-        dist, _ = cKDTree(pts).query(lattice, workers=-1)
+        # Euclidean distance transform of the voxelized points everywhere (fast), exact
+        # nearest-point distances within 3 cm of the surface (where the grasp is decided)
+        from scipy.ndimage import distance_transform_edt
+
+        occupied = np.ones((n, n, n), dtype=bool)
+        ijk = np.clip(np.round((pts + half) / voxel_m).astype(int), 0, n - 1)
+        occupied[ijk[:, 2], ijk[:, 1], ijk[:, 0]] = False
+        dist = (distance_transform_edt(occupied) * voxel_m).reshape(-1)
+        near = np.flatnonzero(dist < 0.03)
+        dist[near], _ = cKDTree(pts).query(lattice[near])
         if faces is not None and len(faces):
             import igl
 
-            wn = igl.fast_winding_number(v, np.asarray(faces, dtype=np.int64), lattice)
-            dist = np.where(wn > 0.5, -dist, dist)
+            # only lattice points inside the bounding box can be inside the object
+            box = np.all((lattice >= v.min(0)) & (lattice <= v.max(0)), axis=1)
+            wn = igl.fast_winding_number(v, np.asarray(faces, dtype=np.int64), lattice[box])
+            dist[np.flatnonzero(box)[wn > 0.5]] *= -1
         values = torch.tensor(dist.reshape(n, n, n), dtype=torch.float32)
         return cls(torch.tensor(center, dtype=torch.float32), values,
                    torch.full((3,), -half, dtype=torch.float32), voxel_m)  # fmt: skip

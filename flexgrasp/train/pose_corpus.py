@@ -353,7 +353,7 @@ def filter_poses(
     specs: list[SupportSpec],
     global_orient: torch.Tensor | None = None,
     max_penetration_m: float = 0.0,
-    balance_margin_m: float = 0.01,
+    balance_margin_m: float = 0.0,
 ) -> Accepted:
     """Keep the poses of a batch that are free of self-penetration and rest stably on the
     support parts of their :class:`SupportSpec`.

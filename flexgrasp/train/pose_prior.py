@@ -233,6 +233,8 @@ def train_pose_prior(
     else:
         log("building the pose corpus")
         corpus = build_corpus(body, cfg, log)
+        # train on what the corpus file keeps (float16), so that reusing it reproduces this run
+        corpus["pose"] = corpus["pose"].half().float()
     train_idx, test_idx = split(len(corpus["pose"]), cfg.holdout, cfg.seed)
     log(f"corpus: {len(corpus['pose'])} poses ({len(test_idx)} held out)")
     checks = PoseChecks.for_anny(body)

@@ -1,0 +1,61 @@
+"""Grasp prior benchmark: decode 500 grasps of the shipped anny prior (CoarseNet + RefineNet)
+on a GRAB object and back-propagate to the approach rotations alpha and the latents.
+
+Prints figures, its last line a JSON object {"decode_500_ms": ..., "decode_500_fwd_bwd_ms":
+...}. Target on the 2-core CPU: decode <= 50 ms. Run: .venv/bin/python bench/grasp_prior.py
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+
+import torch
+
+from flexgrasp.models.anny_model import AnnyHand
+from flexgrasp.priors.grabnet import load_grasp_prior
+from flexgrasp.train.grasp_prior import GRASP_PRIOR_FILE
+from flexgrasp.train.objects import load_object
+
+REPEATS = 7
+
+
+def _median_ms(fn) -> float:
+    fn()
+    times = []
+    for _ in range(REPEATS):
+        t = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t) * 1000)
+    return statistics.median(times)
+
+
+def main() -> None:
+    prior = load_grasp_prior(GRASP_PRIOR_FILE, AnnyHand())
+    mesh = load_object("mug")
+    t = time.perf_counter()
+    code = prior.prepare(mesh.vertices, mesh.faces)
+    prepare_s = time.perf_counter() - t
+    gen = torch.Generator().manual_seed(0)
+    alpha = torch.randn(500, 3, generator=gen).requires_grad_(True)
+    latent = torch.randn(500, prior.latent_dim, generator=gen).requires_grad_(True)
+
+    def decode():
+        with torch.no_grad():
+            prior.decode(latent, alpha, code)
+
+    def decode_backward():
+        g = prior.decode(latent, alpha, code)
+        g.vertices.square().sum().backward()
+
+    fwd = _median_ms(decode)
+    both = _median_ms(decode_backward)
+    print(f"object encoding (once per object): {prepare_s:.2f} s")
+    print(f"decode 500 grasps (coarse + {prior.refine.n_iters} refinements): {fwd:.1f} ms")
+    print(f"decode 500 + backward to alpha and latents: {both:.1f} ms")
+    print(json.dumps({"decode_500_ms": round(fwd, 1), "decode_500_fwd_bwd_ms": round(both, 1)}))
+
+
+if __name__ == "__main__":
+    main()
