@@ -100,8 +100,8 @@ def train_grasp_prior_cmd(
     out: Path | None = typer.Option(None, help="Output folder (default: the package's data)."),
     seed: int = typer.Option(0, help="Random seed of the synthesis and the training."),
     per_object: int = typer.Option(128, help="Grasps attempted per training object."),
-    epochs_coarse: int = typer.Option(80, help="Epochs of CoarseNet."),
-    epochs_refine: int = typer.Option(40, help="Epochs of RefineNet."),
+    epochs_coarse: int = typer.Option(40, help="Epochs of CoarseNet."),
+    epochs_refine: int = typer.Option(8, help="Epochs of RefineNet."),
     grasps: Path | None = typer.Option(None, help="Reuse a synthesized grasp set."),
 ) -> None:
     """Synthesize anny grasps on the GRAB training objects and train the grasp prior."""

@@ -140,5 +140,6 @@ def evaluate_grasp_prior(
     with open(out_dir / "grasps.jsonl", "w") as fh:
         for r in rows:
             fh.write(json.dumps(r) + "\n")
-    contact_sheet(tiles, out_dir / "grasps.png", columns=8, titles=titles, elevation_deg=25)
+    contact_sheet(tiles, out_dir / "grasps.png", columns=8, titles=titles, elevation_deg=25,
+                  floor=False)  # fmt: skip
     return metrics

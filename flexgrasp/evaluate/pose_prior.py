@@ -4,8 +4,8 @@ For samples of N(0, I) (1,000 by default): the share within the joint limits, fr
 self-penetration, and statically balanced once the pose-ground prior orients the pelvis and
 the body is lowered onto the floor (centre of mass over the support polygon of the vertices
 near the floor, after settling by at most 10 degrees); which posture families they reach
-(the family of the nearest corpus pose); and on the held-out corpus poses, the reconstruction error and the
-pose-ground prior's error.
+(the family of the nearest corpus pose); and on the held-out corpus poses, the
+reconstruction error and the pose-ground prior's error.
 """
 
 from __future__ import annotations

@@ -69,8 +69,8 @@ class GraspNetTraining:
     n_bps: int = 1024  # anny default: a 1,024-point basis (GrabNet: 4,096)
     n_points: int = 778  # hand points RefineNet reads (MANO's vertex count)
     latent_dim: int = 16
-    epochs_coarse: int = 80
-    epochs_refine: int = 40
+    epochs_coarse: int = 40
+    epochs_refine: int = 8
     batch: int = 128
     kl_weight: float = 5e-3
     alpha_jitter_deg: float = 15.0
@@ -172,7 +172,7 @@ def train_grasp_networks(prior, data: dict, codes: list, cfg: GraspNetTraining, 
             opt.step()
             total += float(loss.detach()) / prior.refine.n_iters * len(idx)
         sched.step()
-        if epoch % 10 == 0 or epoch == cfg.epochs_refine - 1:
+        if epoch % 2 == 0 or epoch == cfg.epochs_refine - 1:
             log(f"  RefineNet epoch {epoch}: vertex error {total / n:.2f} cm")
     prior.refine.eval()
     return prior

@@ -45,10 +45,12 @@ class PosePriorTraining:
     retarget_iters: int = 300
     latent_dim: int = 32
     num_neurons: int = 512
-    kl_weight: float = 0.005
-    penetration_weight: float = 1e4  # on squared intrusions (m^2) of decoded prior samples
+    kl_weight: float = 0.01
+    # optional: weight of squared intrusions (m^2) of decoded prior samples (slow; off)
+    penetration_weight: float = 0.0
     vae_epochs: int = 300
-    augment_samples: int = 20000  # prior samples the pose-ground prior also learns to rest
+    # optional: prior samples the pose-ground prior also learns to rest (round 2; off)
+    augment_samples: int = 0
     pgp_hidden: int = 64
     pgp_epochs: int = 600
     holdout: float = 0.1
@@ -233,8 +235,6 @@ def train_pose_prior(
     else:
         log("building the pose corpus")
         corpus = build_corpus(body, cfg, log)
-        # train on what the corpus file keeps (float16), so that reusing it reproduces this run
-        corpus["pose"] = corpus["pose"].half().float()
     train_idx, test_idx = split(len(corpus["pose"]), cfg.holdout, cfg.seed)
     log(f"corpus: {len(corpus['pose'])} poses ({len(test_idx)} held out)")
     checks = PoseChecks.for_anny(body)

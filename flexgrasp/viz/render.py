@@ -72,10 +72,12 @@ def draw_meshes(
     if floor:
         lo, hi = bounds
         pad = 0.3
-        corners = np.array([[lo[0] - pad, lo[1] - pad, 0], [hi[0] + pad, lo[1] - pad, 0],
-                            [hi[0] + pad, hi[1] + pad, 0], [lo[0] - pad, hi[1] + pad, 0]])  # fmt: skip
-        ax.add_collection(PolyCollection([(corners @ R.T)[:, :2]], facecolors=[(0.9, 0.9, 0.88)],
-                                         edgecolors="none", zorder=0))  # fmt: skip
+        x0, x1, y0, y1 = lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad
+        corners = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]])
+        floor_poly = PolyCollection(
+            [(corners @ R.T)[:, :2]], facecolors=[(0.9, 0.9, 0.88)], edgecolors="none", zorder=0
+        )
+        ax.add_collection(floor_poly)
     ax.add_collection(
         PolyCollection(polys[order], facecolors=colors[order], edgecolors="none", zorder=1)
     )
@@ -99,15 +101,16 @@ def contact_sheet(
     tile_px: int = 240,
     azimuth_deg: float = 30.0,
     elevation_deg: float = 15.0,
+    floor: bool = True,
 ) -> Path:
-    """One tile per list of meshes, written as a PNG grid."""
+    """One tile per list of meshes, written as a PNG grid (``floor``: draw the z = 0 plane)."""
     rows = int(np.ceil(len(tiles) / columns))
     dpi = 100
     fig, axes = plt.subplots(rows, columns, figsize=(columns * tile_px / dpi, rows * tile_px / dpi),
                              dpi=dpi, squeeze=False)  # fmt: skip
     for k, ax in enumerate(axes.ravel()):
         if k < len(tiles):
-            draw_meshes(ax, tiles[k], azimuth_deg, elevation_deg)
+            draw_meshes(ax, tiles[k], azimuth_deg, elevation_deg, floor=floor)
             if titles:
                 ax.set_title(titles[k], fontsize=7)
         else:
