@@ -104,6 +104,8 @@ def test_synthesized_grasps_touch_with_thumb_and_finger(anny_hand):
     assert (out["contact_m"][kept, 0] < 0.004).all()  # thumb
     assert (out["max_penetration_m"][kept] < 0.005).all()
     assert (out["approach_deg"][kept] < 35).all()
+    res = out["closure_residual"]
+    assert res.shape == (4,) and ((res >= 0) & (res <= 1.0 + 1e-6)).all()
 
 
 def test_hold_test_squeeze_holds_and_no_hand_drops():

@@ -250,14 +250,23 @@ def save_grasp_prior(prior: GrabNetPrior, path, **meta) -> None:
             "latent_dim": prior.latent_dim,
             "n_points": len(prior.point_ids),
             "refine_iters": prior.refine.n_iters,
-            "coarse": prior.coarse.state_dict(),
-            "refine": prior.refine.state_dict(),
+            # float16 weights halve the file (the package budget); loading restores float32
+            "coarse": _half(prior.coarse.state_dict()),
+            "refine": _half(prior.refine.state_dict()),
             "basis": prior.basis,
             "point_ids": prior.point_ids,
             "meta": meta,
         },
         path,
     )
+
+
+def _half(state: dict) -> dict:
+    return {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
+
+
+def _full(state: dict) -> dict:
+    return {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
 
 
 def load_grasp_prior(path, hand) -> GrabNetPrior:
@@ -275,8 +284,8 @@ def load_grasp_prior(path, hand) -> GrabNetPrior:
         )
     coarse = CoarseNet(data["n_bps"], data["n_joints"], data["latent_dim"])
     refine = RefineNet(data["n_points"], data["n_joints"], n_iters=data["refine_iters"])
-    coarse.load_state_dict(data["coarse"])
-    refine.load_state_dict(data["refine"])
+    coarse.load_state_dict(_full(data["coarse"]))
+    refine.load_state_dict(_full(data["refine"]))
     prior = GrabNetPrior(hand, data["basis"], coarse, refine, data["point_ids"])
     prior.meta = data.get("meta", {})
     return prior.eval().requires_grad_(False)

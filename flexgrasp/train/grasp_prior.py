@@ -74,6 +74,8 @@ class GraspNetTraining:
     batch: int = 128
     kl_weight: float = 5e-3
     alpha_jitter_deg: float = 15.0
+    # hand points inside the object: sum of depths (cm) over the RefineNet points
+    penetration_weight: float = 0.1
 
 
 def _random_rotations(n: int, deg: float, gen: torch.Generator) -> torch.Tensor:
@@ -137,8 +139,11 @@ def train_grasp_networks(prior, data: dict, codes: list, cfg: GraspNetTraining, 
             rot_p, t_p = prior.coarse.decode(z, bps)
             verts = prior._pose_hand(rot_p, t_p, ids).vertices
             rec = (verts - target).abs().sum(-1).mean() * 100  # cm
+            h2o = codes_distance(codes, data["object"][idx], verts @ A.transpose(1, 2))
+            pen = torch.relu(-h2o).sum(-1).mean() * 100
             kl = 0.5 * (mu.square() + std.square() - 2 * std.clamp_min(1e-6).log() - 1).sum(-1)
             loss = rec + cfg.kl_weight * kl.mean() + (rot_p - rot).square().mean()
+            loss = loss + cfg.penetration_weight * pen
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -166,7 +171,10 @@ def train_grasp_networks(prior, data: dict, codes: list, cfg: GraspNetTraining, 
                 pose6d, tr = prior.refine.step(h2o, pose6d, tr)
                 rot_cur = rot6d_to_rotmat(pose6d.reshape(len(idx), -1, 6))
                 verts = prior._pose_hand(rot_cur, tr, ids).vertices
+                h2o = codes_distance(codes, data["object"][idx], verts @ A.transpose(1, 2))
+                pen = torch.relu(-h2o).sum(-1).mean() * 100
                 loss = loss + (verts - target).abs().sum(-1).mean() * 100
+                loss = loss + cfg.penetration_weight * pen
             opt.zero_grad()
             loss.backward()
             opt.step()

@@ -6,12 +6,13 @@ moves fingers, wrist rotation and wrist position to minimise
 
 - contact: the thumb pad and the index and middle pads (weaker: ring, little) reach the
   surface (each digit's closest distal-phalanx vertex);
-- force closure: the object's normals at those contacts cancel (the thumb opposes the rest);
 - penetration: hand vertices inside the object;
 - joint limits and self-collision (fingertips kept apart);
 - approach: the palm keeps facing along -d.
 
-A grasp is kept if the thumb and at least one other digit touch (within ``contact_m``), no
+Force closure is measured, not optimized (the grid's normals carry no gradient): each grasp
+reports the residual |sum of the unit contact normals| / contacts of its touching pads (0
+when they cancel). A grasp is kept if the thumb and at least one other digit touch (within ``contact_m``), no
 hand vertex is deeper than ``max_penetration_m`` inside, and the palm is within
 ``max_approach_deg`` of the requested approach.
 
@@ -43,7 +44,6 @@ class GraspSynthesis:
     lr_rot: float = 0.01
     lr_transl: float = 0.002
     w_contact: float = 100.0
-    w_closure: float = 1.0
     w_penetration: float = 300.0
     w_limits: float = 10.0
     w_self: float = 100.0
@@ -160,13 +160,6 @@ def synthesize(
             contact_pts.append(v[torch.arange(B), ids[k]])
         contact_d = torch.stack(contact_d, 1)  # (B, 5)
         pts = torch.stack(contact_pts, 1)  # (B, 5, 3)
-        _, normals = sdf.value_and_grad(pts.reshape(-1, 3))
-        normals = torch.nn.functional.normalize(normals.reshape(B, 5, 3), dim=-1)
-        near = (contact_d < 0.01).float()[..., None]
-        closure = ((normals * near).sum(1)).square().sum(-1) / near.sum(1).clamp_min(1)[:, 0]
-        # differentiate the closure through the contact positions: pull pads onto the
-        # points where the normals oppose
-        closure = closure + 0 * pts.sum((1, 2))
         pen = torch.relu(-sd).sum(1)
         tips = pts
         gaps = torch.cdist(tips, tips) + torch.eye(5) * 1.0
@@ -175,7 +168,6 @@ def synthesize(
         approach = 1.0 - (palm_dir * -d).sum(-1)
         loss = (
             cfg.w_contact * (contact_d * tip_w).sum(1)
-            + cfg.w_closure * closure
             + cfg.w_penetration * pen
             + cfg.w_limits * lim.penalty(pose)
             + cfg.w_self * self_col
@@ -192,7 +184,18 @@ def synthesize(
         exact = sdf.exact
         sd = torch.as_tensor(exact.query(out.vertices.reshape(-1, 3).numpy())[0],
                              dtype=torch.float32).reshape(B, -1)  # fmt: skip
-        contact_d = torch.stack([sd[:, ids].abs().min(1).values for ids in regions.tips], 1)
+        contact_d, pads = [], []
+        for ids in regions.tips:
+            dist, k = sd[:, ids].abs().min(1)
+            contact_d.append(dist)
+            pads.append(out.vertices[torch.arange(B), ids[k]])
+        contact_d, pads = torch.stack(contact_d, 1), torch.stack(pads, 1)
+        _, normals = exact.value_and_grad(pads.reshape(-1, 3).numpy())
+        normals = torch.nn.functional.normalize(
+            torch.as_tensor(normals, dtype=torch.float32).reshape(B, 5, 3), dim=-1
+        )
+        touching = (contact_d < cfg.contact_m).float()[..., None]
+        closure = (normals * touching).sum(1).norm(dim=-1) / touching.sum((1, 2)).clamp_min(1)
         depth = torch.relu(-sd).amax(1)
         palm_dir = R @ PALM_NORMAL_WRIST
         approach_deg = torch.rad2deg(torch.arccos((palm_dir * -d).sum(-1).clamp(-1, 1)))
@@ -204,5 +207,5 @@ def synthesize(
     return {
         "hand_pose": pose_f.detach(), "global_orient": R.detach(), "transl": (t0 + dt).detach(),
         "contact_m": contact_d, "max_penetration_m": depth, "approach_deg": approach_deg,
-        "keep": keep, "alpha": alpha,
+        "closure_residual": closure, "keep": keep, "alpha": alpha,
     }  # fmt: skip
