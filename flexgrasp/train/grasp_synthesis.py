@@ -12,9 +12,9 @@ moves fingers, wrist rotation and wrist position to minimise
 
 Force closure is measured, not optimized (the grid's normals carry no gradient): each grasp
 reports the residual |sum of the unit contact normals| / contacts of its touching pads (0
-when they cancel). A grasp is kept if the thumb and at least one other digit touch (within ``contact_m``), no
-hand vertex is deeper than ``max_penetration_m`` inside, and the palm is within
-``max_approach_deg`` of the requested approach.
+when they cancel). A grasp is kept if the thumb and at least one other digit touch (within
+``contact_m``), no hand vertex is deeper than ``max_penetration_m`` inside, and the palm is
+within ``max_approach_deg`` of the requested approach.
 
 Hand conventions (anny, wrist frame): fingers extend along +y, the palm faces -x, the thumb is
 on the +z side.
