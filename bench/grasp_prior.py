@@ -49,11 +49,17 @@ def main() -> None:
         g = prior.decode(latent, alpha, code)
         g.vertices.square().sum().backward()
 
+    def decode_coarse():
+        with torch.no_grad():
+            prior.decode(latent, alpha, code, refine_iters=0)
+
     fwd = _median_ms(decode)
     both = _median_ms(decode_backward)
+    coarse = _median_ms(decode_coarse)
     print(f"object encoding (once per object): {prepare_s:.2f} s")
     print(f"decode 500 grasps (coarse + {prior.refine.n_iters} refinements): {fwd:.1f} ms")
     print(f"decode 500 + backward to alpha and latents: {both:.1f} ms")
+    print(f"decode 500, CoarseNet only (no refinement): {coarse:.1f} ms")
     print(json.dumps({"decode_500_ms": round(fwd, 1), "decode_500_fwd_bwd_ms": round(both, 1)}))
 
 

@@ -75,7 +75,7 @@ class GraspNetTraining:
     kl_weight: float = 5e-3
     alpha_jitter_deg: float = 15.0
     # hand points inside the object: sum of depths (cm) over the RefineNet points
-    penetration_weight: float = 0.1
+    penetration_weight: float = 0.0  # 0.1 halves penetration but breaks the approach (notes)
 
 
 def _random_rotations(n: int, deg: float, gen: torch.Generator) -> torch.Tensor:
