@@ -75,7 +75,9 @@ class GraspNetTraining:
     kl_weight: float = 5e-3
     alpha_jitter_deg: float = 15.0
     # hand points inside the object: sum of depths (cm) over the RefineNet points
-    penetration_weight: float = 0.0  # 0.1 halves penetration but breaks the approach (notes)
+    # 0.02 / 0.1 cut penetration to 4.3 / 2.2 mm but turned the hand away (direction error
+    # 152 / 93 deg), so it is off
+    penetration_weight: float = 0.0
 
 
 def _random_rotations(n: int, deg: float, gen: torch.Generator) -> torch.Tensor:
