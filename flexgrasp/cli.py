@@ -80,6 +80,9 @@ def train_pose_prior_cmd(
     pgp_epochs: int = typer.Option(600, help="Epochs of the pose-ground prior."),
     mocap: bool = typer.Option(True, help="Add the retargeted DeepMimic clips."),
     corpus: Path | None = typer.Option(None, help="Reuse a corpus file instead of building."),
+    penetration_weight: float = typer.Option(
+        0.0, help="VAE penalty on self-penetration of decoded N(0, I) samples (e.g. 1e4)."
+    ),
 ) -> None:
     """Build the anny pose corpus and train the pose VAE and the pose-ground prior."""
     from flexgrasp.models.anny_model import AnnyBody
@@ -87,7 +90,7 @@ def train_pose_prior_cmd(
 
     cfg = PosePriorTraining(
         seed=seed, per_family=per_family, vae_epochs=vae_epochs, pgp_epochs=pgp_epochs,
-        use_mocap=mocap,
+        use_mocap=mocap, penetration_weight=penetration_weight,
     )  # fmt: skip
     paths = train_pose_prior(AnnyBody(), cfg, out or DATA_DIR, log=console.print,
                              corpus_path=corpus)  # fmt: skip
