@@ -7,7 +7,6 @@ Targets on the 2-core CPU: <= 300 ms and <= 150 ms. Run: .venv/bin/python bench/
 from __future__ import annotations
 
 import json
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -15,22 +14,12 @@ from pathlib import Path
 import numpy as np
 import torch
 import trimesh
+from timing import REPEATS, median_ms  # bench/ is on sys.path when run as a script
 
 from flexgrasp.geometry.sdf import ExactSDF, SDFGrid
 from flexgrasp.models.anny_model import AnnyBody
 
-REPEATS = 7
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # for the tests' cupboard
-
-
-def _median_ms(fn) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(REPEATS):
-        t = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t) * 1000)
-    return statistics.median(times)
 
 
 def search_vertex_ids(body: AnnyBody, count: int = 3000) -> torch.Tensor:
@@ -57,7 +46,7 @@ def bench_body(batch: int = 500) -> float:
         out = body(pose, orient, transl, hand, vertex_ids=ids)
         out.vertices.square().sum().backward()
 
-    ms = _median_ms(step)
+    ms = median_ms(step)
     print(
         f"body: {batch} bodies x {len(ids)} vertices, "
         f"forward+backward {ms:.1f} ms (median of {REPEATS})"
@@ -90,14 +79,14 @@ def bench_sdf(count: int = 1_000_000) -> float:
         pts.grad = None
         grid(pts).sum().backward()
 
-    ms = _median_ms(step)
+    ms = median_ms(step)
     near = float((grid.value_and_grad(pts)[0].abs() < grid.refine_m).float().mean())
     print(
         f"sdf: {count:,} points value+gradient {ms:.1f} ms "
         f"({near:.2%} refined exactly near the surface)"
     )
     grid.refine_m = 0.0
-    ms_grid = _median_ms(step)
+    ms_grid = median_ms(step)
     print(f"sdf: grid interpolation alone {ms_grid:.1f} ms")
     return ms
 

@@ -8,27 +8,15 @@ Prints figures, its last line a JSON object {"decode_500_ms": ..., "decode_500_f
 from __future__ import annotations
 
 import json
-import statistics
 import time
 
 import torch
+from timing import median_ms  # bench/ is on sys.path when run as a script
 
 from flexgrasp.models.anny_model import AnnyHand
 from flexgrasp.priors.grabnet import load_grasp_prior
 from flexgrasp.train.grasp_prior import GRASP_PRIOR_FILE
 from flexgrasp.train.objects import load_object
-
-REPEATS = 7
-
-
-def _median_ms(fn) -> float:
-    fn()
-    times = []
-    for _ in range(REPEATS):
-        t = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t) * 1000)
-    return statistics.median(times)
 
 
 def main() -> None:
@@ -53,9 +41,9 @@ def main() -> None:
         with torch.no_grad():
             prior.decode(latent, alpha, code, refine_iters=0)
 
-    fwd = _median_ms(decode)
-    both = _median_ms(decode_backward)
-    coarse = _median_ms(decode_coarse)
+    fwd = median_ms(decode)
+    both = median_ms(decode_backward)
+    coarse = median_ms(decode_coarse)
     print(f"object encoding (once per object): {prepare_s:.2f} s")
     print(f"decode 500 grasps (coarse + {prior.refine.n_iters} refinements): {fwd:.1f} ms")
     print(f"decode 500 + backward to alpha and latents: {both:.1f} ms")

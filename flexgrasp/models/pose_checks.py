@@ -167,20 +167,21 @@ class PoseChecks:
         b = torch.stack([joints[:, ids].mean(1) for ids in self._cap_b], 1)
         return a, b
 
-    def self_penetration_penalty(self, points: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
-        """(B,) sum of squared intrusions (m^2) into non-adjacent inner capsules; differentiable."""
+    def _intrusions(self, points: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
+        """(B, K, C) depth (m) of each checked vertex inside each inner capsule of a
+        non-adjacent part; 0 elsewhere."""
         p0, p1 = self._capsule_axes(joints)
         depth = self.capsule_radii.to(points) - _segment_distance(points, p0, p1)
-        depth = depth * self._forbidden.to(points)
-        return depth.clamp_min(0).square().sum(dim=(1, 2))
+        return (depth * self._forbidden.to(points)).clamp_min(0)
+
+    def self_penetration_penalty(self, points: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
+        """(B,) sum of squared intrusions (m^2) into non-adjacent inner capsules; differentiable."""
+        return self._intrusions(points, joints).square().sum(dim=(1, 2))
 
     def self_penetration_depth(self, points: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
         """points (B, K, 3) posed checked vertices, joints (B, bones, 3) -> (B,) deepest
         intrusion (m) of a vertex into a non-adjacent part's inner capsule (0: none)."""
-        p0, p1 = self._capsule_axes(joints)
-        depth = self.capsule_radii.to(points) - _segment_distance(points, p0, p1)
-        depth = torch.where(self._forbidden.to(points.device), depth, torch.zeros_like(depth))
-        return depth.clamp_min(0).amax(dim=(1, 2))
+        return self._intrusions(points, joints).amax(dim=(1, 2))
 
     def pose(self, body_pose: torch.Tensor, global_orient=None, chunk: int = 256):
         """Posed checked-subset points (B, K, 3), joints (B, bones, 3), centre of mass (B, 3)."""

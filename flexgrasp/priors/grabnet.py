@@ -14,10 +14,12 @@ The 6D layout is the first two columns of each rotation matrix, row-major (3, 2)
 
 from __future__ import annotations
 
+import roma
 import torch
 from torch import nn
 
 from flexgrasp.priors.base import GraspPrior
+from flexgrasp.priors.files import load_torch_file
 from flexgrasp.priors.vposer import rot6d_to_rotmat
 
 
@@ -205,8 +207,6 @@ class GrabNetPrior(GraspPrior):
         return ObjectCode.build(object_vertices, faces)
 
     def _pose_hand(self, rot: torch.Tensor, transl: torch.Tensor, vertex_ids=None):
-        import roma
-
         return self.hand(roma.rotmat_to_rotvec(rot[:, 1:]), rot[:, 0],
                          transl + self.wrist_offset, vertex_ids=vertex_ids)  # fmt: skip
 
@@ -226,8 +226,6 @@ class GrabNetPrior(GraspPrior):
 
     def decode(self, latent: torch.Tensor, alpha: torch.Tensor, code: ObjectCode,
                refine_iters: int | None = None):  # fmt: skip
-        import roma
-
         from flexgrasp.models.base import as_rotmat
         from flexgrasp.priors.base import Grasp
 
@@ -272,9 +270,8 @@ def _full(state: dict) -> dict:
 def load_grasp_prior(path, hand) -> GrabNetPrior:
     """A grasp prior written by :func:`save_grasp_prior`, on ``hand`` (the anny hand)."""
     from flexgrasp.errors import ModelFileError
-    from flexgrasp.priors.vposer import _torch_load
 
-    data = _torch_load(path)
+    data = load_torch_file(path)
     if not isinstance(data, dict) or data.get("kind") != "flexgrasp.GrabNetPrior":
         raise ModelFileError(f"{path} is not a flexgrasp grasp prior (save_grasp_prior)")
     if data["n_joints"] != hand.num_joints + 1:
@@ -299,7 +296,6 @@ def load_grabnet(folder, hand) -> GrabNetPrior:
 
     from flexgrasp.errors import ModelFileError
     from flexgrasp.geometry.bps import load_bps_basis
-    from flexgrasp.priors.vposer import _torch_load
 
     folder = Path(folder)
     files = {n: folder / n for n in ("coarsenet.pt", "refinenet.pt", "bps.npz")}
@@ -309,7 +305,7 @@ def load_grabnet(folder, hand) -> GrabNetPrior:
     basis = torch.as_tensor(load_bps_basis(files["bps.npz"]), dtype=torch.float32)
     coarse, refine = CoarseNet(len(basis), 16, 16), RefineNet(778, 16)
     for net, key in ((coarse, "coarsenet.pt"), (refine, "refinenet.pt")):
-        state = _torch_load(files[key])
+        state = load_torch_file(files[key])
         if isinstance(state, dict) and isinstance(state.get("state_dict"), dict):
             state = state["state_dict"]
         # refinenet.pt also carries the MANO layer used in training (rhm_train.*)

@@ -16,6 +16,7 @@ from torch import nn
 
 from flexgrasp.errors import ModelFileError
 from flexgrasp.priors.base import GroundPose, PoseGroundPrior
+from flexgrasp.priors.files import load_torch_file
 
 
 class PoseGroundMLP(PoseGroundPrior):
@@ -48,13 +49,7 @@ class PoseGroundMLP(PoseGroundPrior):
     @classmethod
     def from_file(cls, path: str | Path) -> PoseGroundMLP:
         """A flexgrasp file (``to_file``) or the official ``pgp.pth`` state dict."""
-        path = Path(path)
-        if not path.is_file():
-            raise ModelFileError(f"pose-ground prior file not found: {path}")
-        try:
-            data = torch.load(path, map_location="cpu", weights_only=False)
-        except Exception as exc:
-            raise ModelFileError(f"cannot read {path} as a PyTorch file: {exc}") from exc
+        data = load_torch_file(path)
         meta = {}
         if isinstance(data, dict) and data.get("kind") == "flexgrasp.PoseGroundMLP":
             state, meta = data["state_dict"], data.get("meta", {})

@@ -23,6 +23,7 @@ from torch import nn
 from flexgrasp.errors import ModelFileError
 from flexgrasp.models.joint_limits import JointLimits
 from flexgrasp.priors.base import PosePrior
+from flexgrasp.priors.files import load_torch_file
 
 #: SMPL-X body joints VPoser covers (pelvis excluded), in SMPL-X order
 SMPLX_BODY_JOINTS: list[str] = [
@@ -132,7 +133,7 @@ class PoseVAE(PosePrior):
 
     @classmethod
     def from_file(cls, path: str | Path) -> PoseVAE:
-        data = _torch_load(path)
+        data = load_torch_file(path)
         if not isinstance(data, dict) or data.get("kind") != "flexgrasp.PoseVAE":
             raise ModelFileError(f"{path} is not a flexgrasp pose prior (PoseVAE.to_file)")
         limits = None
@@ -145,16 +146,6 @@ class PoseVAE(PosePrior):
         model.load_state_dict(data["state_dict"])
         model.meta = data.get("meta", {})
         return model.eval().requires_grad_(False)
-
-
-def _torch_load(path: str | Path):
-    path = Path(path)
-    if not path.is_file():
-        raise ModelFileError(f"model file not found: {path}")
-    try:
-        return torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # corrupt or not a torch file
-        raise ModelFileError(f"cannot read {path} as a PyTorch file: {exc}") from exc
 
 
 def load_vposer(path: str | Path) -> PoseVAE:
@@ -187,7 +178,7 @@ def load_vposer(path: str | Path) -> PoseVAE:
             raise ModelFileError(f"cannot parse {yamls[0]}: {exc}") from exc
         latent_dim = int(params.get("latentD", latent_dim))
         num_neurons = int(params.get("num_neurons", num_neurons))
-    data = _torch_load(ckpt)
+    data = load_torch_file(ckpt)
     state = data.get("state_dict", data) if isinstance(data, dict) else None
     if not isinstance(state, dict):
         raise ModelFileError(f"{ckpt} holds no state_dict")

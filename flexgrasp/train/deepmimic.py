@@ -155,7 +155,6 @@ def retarget_to_anny(body, kin: dict[str, np.ndarray], iters: int = 300) -> torc
     targets = [torch.tensor(t, dtype=torch.float32) for *_, t in pairs]
     n = len(pos)
     pose = torch.zeros(n, body.num_body_joints, 3, requires_grad=True)
-    twist = torch.tensor([".R" in b or ".L" in b or True for b in body.body_joint_names])
     opt = torch.optim.Adam([pose], lr=0.03)
     few = torch.arange(1)
     for _ in range(iters):
@@ -164,7 +163,7 @@ def retarget_to_anny(body, kin: dict[str, np.ndarray], iters: int = 300) -> torc
             (1 - (anny_dir(out.joints, a, b) * t).sum(-1)).mean()
             for (a, b, _), t in zip(pairs, targets, strict=True)
         )
-        loss = loss + body.limits.penalty(pose).mean() + 1e-3 * pose[:, twist, 1].square().mean()
+        loss = loss + body.limits.penalty(pose).mean() + 1e-3 * pose[..., 1].square().mean()
         opt.zero_grad()
         loss.backward()
         opt.step()

@@ -121,8 +121,7 @@ def train_grasp_networks(prior, data: dict, codes: list, cfg: GraspNetTraining, 
         R_c = A.transpose(1, 2) @ data["global_orient"][idx]
         t_c = (A.transpose(1, 2) @ data["transl"][idx][..., None])[..., 0]
         rot = torch.cat([R_c[:, None], fingers[idx]], 1)
-        bps = torch.stack([codes[int(o)].distance(prior.basis @ a.T)
-                           for o, a in zip(data["object"][idx], A, strict=True)])  # fmt: skip
+        bps = codes_distance(codes, data["object"][idx], prior.basis @ A.transpose(1, 2))
         with torch.no_grad():
             target = prior._pose_hand(rot, t_c, ids).vertices
         return A, rot, t_c, bps, target

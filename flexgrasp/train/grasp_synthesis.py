@@ -82,7 +82,6 @@ class HandRegions:
         self.optim_ids = torch.as_tensor(ids)
         self.optim_tips = [torch.as_tensor(np.searchsorted(ids, t.numpy())) for t in self.tips]
         self.palm_center_wrist = torch.tensor(rest[palm].mean(0), dtype=torch.float32)
-        self.rest = torch.tensor(rest, dtype=torch.float32)
 
 
 def object_sdf(mesh: trimesh.Trimesh, voxel_m: float = 0.0025) -> SDFGrid:
@@ -161,8 +160,7 @@ def synthesize(
         contact_d = torch.stack(contact_d, 1)  # (B, 5)
         pts = torch.stack(contact_pts, 1)  # (B, 5, 3)
         pen = torch.relu(-sd).sum(1)
-        tips = pts
-        gaps = torch.cdist(tips, tips) + torch.eye(5) * 1.0
+        gaps = torch.cdist(pts, pts) + torch.eye(5) * 1.0
         self_col = torch.relu(0.018 - gaps).sum((1, 2))
         palm_dir = R @ PALM_NORMAL_WRIST
         approach = 1.0 - (palm_dir * -d).sum(-1)

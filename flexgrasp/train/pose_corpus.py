@@ -25,7 +25,7 @@ import torch
 
 from flexgrasp.models.joint_limits import JointLimits
 from flexgrasp.models.pose_checks import PoseChecks, find_support
-from flexgrasp.priors.base import ground_orientation, pitch_roll_from_up
+from flexgrasp.priors.base import axis_rotation, ground_orientation, pitch_roll_from_up
 
 Box = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
 _Z = (0.0, 0.0)
@@ -270,8 +270,6 @@ def sample_family(
 def _yaw_only(rot: torch.Tensor) -> torch.Tensor:
     """(B, 3, 3) -> the rotation about z that keeps the heading of ``rot``."""
     yaw = torch.atan2(rot[:, 1, 0] - rot[:, 0, 1], rot[:, 0, 0] + rot[:, 1, 1])
-    from flexgrasp.priors.base import axis_rotation
-
     return axis_rotation(yaw, 2)
 
 

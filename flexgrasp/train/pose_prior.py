@@ -56,11 +56,13 @@ class PosePriorTraining:
     holdout: float = 0.1
 
 
-def build_corpus(body, cfg: PosePriorTraining, log=print) -> dict[str, torch.Tensor | list]:
+def build_corpus(
+    body, cfg: PosePriorTraining, log=print, checks: PoseChecks | None = None
+) -> dict[str, torch.Tensor | list]:
     """Poses (N, 33, 3), pitch, roll, height (N,), family index (N,) and the family names."""
     rng = np.random.default_rng(cfg.seed)
     torch.manual_seed(cfg.seed)
-    checks = PoseChecks.for_anny(body)
+    checks = checks or PoseChecks.for_anny(body)
     names = [f.name for f in FAMILIES]
     parts = {k: [] for k in ("pose", "pitch", "roll", "height", "family")}
     stats = {}
@@ -228,16 +230,16 @@ def train_pose_prior(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    checks = PoseChecks.for_anny(body)
     if corpus_path is not None:
         log(f"reusing the pose corpus {corpus_path}")
         corpus = torch.load(corpus_path, weights_only=False)
         corpus["pose"] = corpus["pose"].float()
     else:
         log("building the pose corpus")
-        corpus = build_corpus(body, cfg, log)
+        corpus = build_corpus(body, cfg, log, checks)
     train_idx, test_idx = split(len(corpus["pose"]), cfg.holdout, cfg.seed)
     log(f"corpus: {len(corpus['pose'])} poses ({len(test_idx)} held out)")
-    checks = PoseChecks.for_anny(body)
     log("training the pose VAE")
     vae = train_pose_vae(corpus["pose"][train_idx], body, cfg, checks, log)
     log("training the pose-ground prior")
