@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import typer
@@ -27,34 +26,123 @@ def _load_config(config: Path | None, overrides: list[str] | None) -> Config:
     return cfg.with_overrides(overrides)
 
 
+def _search_config(config, set_, samples, latents, iters, seed, method, ablation, device):
+    cfg = _load_config(config, set_)
+    s = cfg.search
+    for name, value in (("keep", samples), ("latents", latents), ("iters", iters),
+                        ("seed", seed), ("method", method), ("ablation", ablation)):  # fmt: skip
+        if value is not None:
+            setattr(s, name, value)
+    if device is not None:
+        cfg.models.device = device
+    return cfg
+
+
+def _run_grasp(scene_path: Path, out: Path, cfg: Config) -> int:
+    """Run the search with a progress bar, write the output folder, print where to look."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    import flexgrasp
+    from flexgrasp.search import Models
+
+    s = cfg.search
+    scene = flexgrasp.load_scene(scene_path)
+    with console.status("loading the human models and priors (anny's first run: 1-2 min)"):
+        models = Models.load(cfg)
+    total = {"flex": s.iters, "ranking": s.ranking_draws, "cmaes": s.cmaes_generations}[s.method]
+    columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("best {task.fields[best]:.4f}  survivors {task.fields[survivors]}"),
+               TimeElapsedColumn()]  # fmt: skip
+    with Progress(*columns, console=console, transient=False) as bar:
+        task = bar.add_task(f"{s.method} ({scene.name})", total=total, best=float("nan"),
+                            survivors=s.latents)  # fmt: skip
+
+        def progress(row: dict) -> None:
+            done = row["iter"] if s.method == "ranking" else row["iter"] + 1
+            bar.update(task, completed=done, best=row["best"], survivors=row["survivors"])
+
+        bar.update(task, description=f"preparing {scene.name}")
+        result = flexgrasp.grasp(scene, cfg, models=models, progress=progress)
+        bar.update(task, description=f"{s.method} ({scene.name})")
+    with console.status("writing meshes, metrics and the preview"):
+        files = result.save(out)
+    m = result.metrics
+    if result.interrupted:
+        console.print("[yellow]interrupted[/yellow]: kept what the search had reached")
+    if not result.feasible:
+        console.print(f"[red]infeasible[/red]: {result.reason}")
+    if len(result):
+        console.print(
+            f"{len(result)} samples, {result.info['timings']['total_s']:.1f} s: "
+            f"object contact {m['obj_contact_pct']:.2f} %, object penetration "
+            f"{m['obj_penet_pct']:.2f} %, obstacle penetration {m['obst_penet_pct']:.2f} %, "
+            f"ground {m['ground_cm']:.2f} cm, hands {m['hand_match_mm']:.1f} mm apart, "
+            f"diversity {m['div_samp_cm']:.1f} cm"
+        )
+    console.print(f"wrote {out}/: " + ", ".join(sorted({p.name for p in files
+                                                       if not p.name.startswith("sample_")}))
+                  + (f", sample_00..{len(result) - 1:02d}.ply" if len(result) else ""))  # fmt: skip
+    if len(result):
+        console.print(f"look at {out / 'preview.png'}")
+    return 0 if result.feasible else 1
+
+
+_OPT = {
+    "samples": typer.Option(None, "--samples", help="Samples kept (K; default 16)."),
+    "latents": typer.Option(None, "--latents", help="Latent vectors searched (N; default 500)."),
+    "iters": typer.Option(None, "--iters", help="Iterations (default 500)."),
+    "seed": typer.Option(None, "--seed", help="Random seed (default 0)."),
+    "method": typer.Option(None, "--method", help="flex (default), ranking or cmaes."),
+    "ablation": typer.Option(
+        None, "--ablation", help="none, no_grasp_opt, no_pose_opt, no_obstacle or no_pose_ground."
+    ),  # fmt: skip
+    "device": typer.Option(None, "--device", help="cpu (default) or cuda."),
+}
+
+
+@app.command("grasp")
+def grasp_cmd(
+    scene: Path = typer.Argument(..., help="Scene YAML (object, obstacles, units)."),
+    out: Path = typer.Option(..., "--out", help="Output folder."),
+    samples: int | None = _OPT["samples"],
+    latents: int | None = _OPT["latents"],
+    iters: int | None = _OPT["iters"],
+    seed: int | None = _OPT["seed"],
+    method: str | None = _OPT["method"],
+    ablation: str | None = _OPT["ablation"],
+    device: str | None = _OPT["device"],
+    config: Path | None = typer.Option(None, help="YAML configuration file."),
+    set_: list[str] = typer.Option([], "--set", help="Override, e.g. --set search.w_gaze=0.1."),
+) -> None:
+    """Generate humans grasping the scene's object with the right hand (FLEX search).
+
+    Writes result.npz, result.json, sample_NN.ply, object.ply, scene.ply and preview.png.
+    Exit status 1 when the scene is infeasible (the reason is printed and in result.json).
+    """
+    cfg = _search_config(config, set_, samples, latents, iters, seed, method, ablation, device)
+    raise typer.Exit(_run_grasp(scene, out, cfg))
+
+
 @app.command()
 def demo(
     out: Path = typer.Option(Path("demo_out"), help="Output folder."),
+    samples: int | None = _OPT["samples"],
+    latents: int | None = _OPT["latents"],
+    iters: int | None = _OPT["iters"],
+    seed: int | None = _OPT["seed"],
+    method: str | None = _OPT["method"],
+    ablation: str | None = _OPT["ablation"],
+    device: str | None = _OPT["device"],
     config: Path | None = typer.Option(None, help="YAML configuration file."),
-    set_: list[str] = typer.Option([], "--set", help="Override, e.g. --set models.backend=anny."),
-    seed: int = typer.Option(0, help="Random seed of the pose."),
+    set_: list[str] = typer.Option([], "--set", help="Override, e.g. --set search.iters=300."),
 ) -> None:
-    """Run the most complete pipeline on the embedded defaults and say where to look.
+    """Run the search on the embedded default scene (a mug on a cupboard shelf) with the
+    embedded anny models and priors, and say where to look."""
+    from flexgrasp.scene import DEMO_SCENE
 
-    For now: build the default body and hand models, pose the body in a reaching posture
-    within the anatomical joint limits, pose the paired hand on its right wrist, check that
-    the two hands coincide, and write the meshes (PLY) with a summary (JSON).
-    """
-    from flexgrasp.demo import run_demo
-
-    cfg = _load_config(config, set_)
-    t0 = time.perf_counter()
-    with console.status("building the human models (the first run builds anny's cache, 1-2 min)"):
-        summary = run_demo(cfg, out, seed=seed)
-    summary["seconds"] = round(time.perf_counter() - t0, 2)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    console.print(f"[bold]flexgrasp demo[/bold] ({cfg.models.backend} backend, seed {seed})")
-    for key, value in summary.items():
-        if key != "files":
-            console.print(f"  {key}: {value}")
-    console.print("  wrote:")
-    for f in summary["files"]:
-        console.print(f"    {f}")
+    cfg = _search_config(config, set_, samples, latents, iters, seed, method, ablation, device)
+    console.print(f"scene: {DEMO_SCENE}")
+    raise typer.Exit(_run_grasp(DEMO_SCENE, out, cfg))
 
 
 @app.command()
@@ -182,6 +270,9 @@ def main() -> None:
     except FlexgraspError as exc:
         console.print(f"[red]error:[/red] {exc}")
         raise SystemExit(2) from None
+    except KeyboardInterrupt:
+        console.print("[yellow]interrupted[/yellow] before there was anything to keep")
+        raise SystemExit(130) from None
 
 
 if __name__ == "__main__":

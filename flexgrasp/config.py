@@ -81,30 +81,52 @@ class GeometryConfig:
     sdf_max_voxels: int = 24_000_000  # the voxel grows (with a warning) past this count
 
 
+SEARCH_METHODS = ("flex", "ranking", "cmaes")
+ABLATIONS = ("none", "no_grasp_opt", "no_pose_opt", "no_obstacle", "no_pose_ground")
+
+
 @dataclass
 class SearchConfig:
-    """FLEX latent search (paper supplement + official flex.yaml)."""
+    """FLEX latent search (paper supplement + official flex.yaml; DESIGN.md section 2)."""
 
-    latents: int = 500
+    method: str = "flex"  # flex | ranking (best of random draws) | cmaes (the cmaes package)
+    # none | no_grasp_opt (alpha, w frozen at their start) | no_pose_opt (v frozen) |
+    # no_obstacle (obstacle weight 0) | no_pose_ground (pitch and roll searched freely)
+    ablation: str = "none"
+    latents: int = 500  # N
     iters: int = 500
-    keep: int = 16
+    keep: int = 16  # best samples returned
     prune_iters: list[int] = field(default_factory=lambda: [100, 150, 200, 250, 300])
     z_dim: int = 512
+    hidden: int = 512  # the mapping MLP: z -> Linear -> ReLU -> Linear
     lr_z: float = 1e-3
     lr_mlp: float = 1e-4
     lr_drop_iter: int = 300
     lr_drop_factor: float = 5.0
+    # output scalings of the mapping MLP
     scale_pose_latent: float = 5.0
     scale_transl: float = 10.0
-    scale_angle: float = 20.0
-    scale_grasp_latent: float = 0.0
-    grad_scale_transl: float = 0.3
-    grad_scale_z: float = 10.0
+    scale_angle: float = 20.0  # approach angle alpha, yaw (and pitch/roll without the prior)
+    scale_grasp_latent: float = 0.0  # 0: w = 0, as in the paper's experiments
+    # gradient scalings: t_xy / 3 (paper; the official code uses 0.3), v x 10
+    grad_scale_transl: float = 1.0 / 3.0
+    grad_scale_pose_latent: float = 10.0
     w_hand_match: float = 20.0
     w_obstacle: float = 1000.0
     w_gaze: float = 0.01
     wrist_weight: float = 3.0
+    hand_match_vertices: int = 256  # right-hand vertices matched in the search (0: all)
+    grasp_refine_iters: int = 3  # RefineNet passes in the last iterations and the result
+    grasp_refine_from_iter: int = 400  # before this, CoarseNet alone (4x cheaper)
+    # start: pelvis at U(min, min + radius) from the object, on free floor, facing it +- spread
     init_transl_radius_m: float = 0.5
+    init_min_distance_m: float = 0.25
+    init_yaw_spread_rad: float = 1.5707963
+    init_head_gain: float = 0.02  # initial size of the MLP's translation and yaw outputs
+    ranking_draws: int = 8000  # ranking: random candidates drawn and ranked
+    cmaes_population: int = 32  # cmaes: one run per kept sample, this many per generation
+    cmaes_generations: int = 150
+    max_hand_residual_mm: float = 20.0  # a sample whose hands are further apart is infeasible
     seed: int = 0
 
 

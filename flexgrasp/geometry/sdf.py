@@ -48,6 +48,15 @@ class ExactSDF:
         self.vertices, self.faces = _merge(meshes)
         self.margin_m = float(margin_m)
 
+    @classmethod
+    def from_arrays(cls, vertices: np.ndarray, faces: np.ndarray, margin_m: float = 0.0):
+        """From vertices (V, 3) and faces (F, 3) without building a trimesh."""
+        sdf = cls.__new__(cls)
+        sdf.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        sdf.faces = np.ascontiguousarray(faces, dtype=np.int64)
+        sdf.margin_m = float(margin_m)
+        return sdf
+
     @property
     def bounds(self) -> np.ndarray:
         """(2, 3) axis-aligned bounds of the obstacles (metres)."""

@@ -115,4 +115,14 @@ class GraspPrior(ABC, torch.nn.Module):
     def prepare(self, object_vertices: torch.Tensor): ...
 
     @abstractmethod
-    def decode(self, latent: torch.Tensor, alpha: torch.Tensor, prepared) -> Grasp: ...
+    def decode(
+        self,
+        latent: torch.Tensor,
+        alpha: torch.Tensor,
+        prepared,
+        vertex_ids: torch.Tensor | None = None,
+        refine_iters: int | None = None,
+    ) -> Grasp:
+        """vertex_ids: (K,) hand vertices to return (all when None); refine_iters: passes of
+        an iterative refinement, where the prior has one (None: its own default; fewer is
+        faster, for the search's many candidates)."""

@@ -224,8 +224,14 @@ class GrabNetPrior(GraspPrior):
             rot = rot6d_to_rotmat(pose6d.reshape(len(latent), -1, 6))
         return rot, transl
 
-    def decode(self, latent: torch.Tensor, alpha: torch.Tensor, code: ObjectCode,
-               refine_iters: int | None = None):  # fmt: skip
+    def decode(
+        self,
+        latent: torch.Tensor,
+        alpha: torch.Tensor,
+        code: ObjectCode,
+        vertex_ids: torch.Tensor | None = None,
+        refine_iters: int | None = None,
+    ):
         from flexgrasp.models.base import as_rotmat
         from flexgrasp.priors.base import Grasp
 
@@ -234,7 +240,7 @@ class GrabNetPrior(GraspPrior):
         wrist = A @ rot[:, 0]
         wrist_pos = (A @ (transl + self.wrist_offset)[..., None])[..., 0] + code.center
         hand_pose = roma.rotmat_to_rotvec(rot[:, 1:])
-        verts = self.hand(hand_pose, wrist, wrist_pos).vertices
+        verts = self.hand(hand_pose, wrist, wrist_pos, vertex_ids=vertex_ids).vertices
         return Grasp(hand_pose=hand_pose, global_orient=wrist, transl=wrist_pos, vertices=verts)
 
 

@@ -20,11 +20,13 @@ from matplotlib.collections import PolyCollection  # noqa: E402
 
 @dataclass
 class MeshItem:
-    """vertices (V, 3) metres (z up), faces (F, 3), an RGB colour in [0, 1]."""
+    """vertices (V, 3) metres (z up), faces (F, 3), an RGB colour in [0, 1] and an opacity
+    (see-through furniture keeps what is inside it visible)."""
 
     vertices: np.ndarray
     faces: np.ndarray
     color: tuple[float, float, float] = (0.75, 0.72, 0.68)
+    alpha: float = 1.0
 
 
 def view_rotation(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
@@ -60,7 +62,8 @@ def draw_meshes(
         tri, n = tri[keep], n[keep] / norm[keep, None]
         shade = 0.35 + 0.65 * np.clip(n @ light, 0, 1)
         polys.append(tri[:, :, :2])
-        colors.append(np.clip(shade[:, None] * np.asarray(item.color)[None], 0, 1))
+        rgb = np.clip(shade[:, None] * np.asarray(item.color)[None], 0, 1)
+        colors.append(np.concatenate([rgb, np.full((len(rgb), 1), item.alpha)], 1))
         depths.append(tri[:, :, 2].mean(1))
     if not polys:
         return
@@ -69,6 +72,8 @@ def draw_meshes(
     if bounds is None:
         allv = np.concatenate([np.asarray(i.vertices) for i in items])
         bounds = (allv.min(0), allv.max(0))
+    else:
+        bounds = (np.asarray(bounds[0]), np.asarray(bounds[1]))
     if floor:
         lo, hi = bounds
         pad = 0.3
@@ -91,6 +96,12 @@ def draw_meshes(
     ax.set_ylim(c[1] - half, c[1] + half)
     ax.set_aspect("equal")
     ax.axis("off")
+
+
+def distinct_colors(count: int) -> list[tuple[float, float, float]]:
+    """``count`` easily told apart RGB colours (matplotlib's tab10, then tab20)."""
+    cmap = plt.get_cmap("tab10" if count <= 10 else "tab20")
+    return [tuple(float(c) for c in cmap(i % cmap.N)[:3]) for i in range(count)]
 
 
 def contact_sheet(

@@ -1,0 +1,146 @@
+"""The FLEX paper's evaluation metrics (supplement, "Evaluation Metrics"), exactly.
+
+Per generated human (one sample of one instance):
+
+- object contact %: share of object vertices with |sd(v, human)| <= sigma;
+- object penetration %: share of object vertices with sd(v, human) < -sigma (averaged over
+  samples with non-zero contact only, by :func:`aggregate`);
+- obstacle penetration %: share of *human* vertices with sd(v, obstacle) < -sigma;
+- ground distance: |min z of the human vertices| (cm);
+- hand-matching residual: mean distance (mm) between the body's right hand and the grasp
+  prior's hand (not in the paper; it tells whether the two priors were actually joined).
+
+Per instance: Div_samp, the mean pairwise L2 vertex-to-vertex distance of its samples (cm).
+Over a dataset: Div_all, the same over all samples of all instances.
+
+``sigma`` is a threshold on *squared* distance (m^2), as the official code's kaolin
+``point_to_mesh_distance`` returns squared distances: the default 1e-6 m^2 is 1 mm of
+distance (DESIGN.md section 3). Signed distances here are exact (libigl closest points,
+sign from the generalized winding number); obstacles are *not* thickened for the metrics.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from flexgrasp.geometry.sdf import ExactSDF
+
+METRIC_KEYS = (
+    "obj_contact_pct",
+    "obj_penet_pct",
+    "obst_penet_pct",
+    "ground_cm",
+    "div_samp_cm",
+    "hand_match_mm",
+)
+
+
+def sigma_to_metres(sigma: float) -> float:
+    """The distance (m) that the squared-distance threshold ``sigma`` (m^2) stands for."""
+    if sigma <= 0:
+        raise ValueError(f"sigma must be positive, got {sigma}")
+    return math.sqrt(sigma)
+
+
+def object_contact_penetration(
+    object_vertices: np.ndarray,
+    human_vertices: np.ndarray,
+    human_faces: np.ndarray,
+    sigma: float = 1e-6,
+) -> tuple[float, float]:
+    """(contact %, penetration %) of the object's vertices (O, 3) against one human mesh."""
+    sd, _ = ExactSDF.from_arrays(human_vertices, human_faces, margin_m=0.0).query(object_vertices)
+    tol = sigma_to_metres(sigma)
+    return float(100 * np.mean(np.abs(sd) <= tol)), float(100 * np.mean(sd < -tol))
+
+
+def obstacle_penetration(
+    human_vertices: np.ndarray, obstacle_sdf: ExactSDF | None, sigma: float = 1e-6
+) -> float:
+    """% of human vertices (V, 3) inside the obstacles by more than sigma's distance."""
+    if obstacle_sdf is None:
+        return 0.0
+    sd = obstacle_sdf.query(human_vertices)[0] + obstacle_sdf.margin_m  # unthickened
+    return float(100 * np.mean(sd < -sigma_to_metres(sigma)))
+
+
+def ground_distance_cm(human_vertices: np.ndarray) -> float:
+    """|min z| of the human's vertices (V, 3), in cm."""
+    return float(100 * abs(np.asarray(human_vertices)[:, 2].min()))
+
+
+def pairwise_diversity_cm(vertices: np.ndarray) -> float:
+    """Mean over pairs i < j of the mean vertex-to-vertex distance between meshes (S, V, 3)
+    with the same topology, in cm (0 for fewer than two meshes)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    if len(v) < 2:
+        return 0.0
+    total, pairs = 0.0, 0
+    for i in range(len(v) - 1):
+        total += float(np.linalg.norm(v[i + 1 :] - v[i], axis=-1).mean(1).sum())
+        pairs += len(v) - 1 - i
+    return 100 * total / pairs
+
+
+def sample_metrics(
+    human_vertices: np.ndarray,
+    human_faces: np.ndarray,
+    object_vertices: np.ndarray,
+    obstacle_sdf: ExactSDF | None,
+    hand_residual_m: float | None = None,
+    sigma: float = 1e-6,
+) -> dict[str, float]:
+    """The per-sample metrics of one human (V, 3) grasping the object (O, 3) in a scene."""
+    contact, penet = object_contact_penetration(object_vertices, human_vertices, human_faces, sigma)
+    out = {
+        "obj_contact_pct": contact,
+        "obj_penet_pct": penet,
+        "obst_penet_pct": obstacle_penetration(human_vertices, obstacle_sdf, sigma),
+        "ground_cm": ground_distance_cm(human_vertices),
+    }
+    if hand_residual_m is not None:
+        out["hand_match_mm"] = 1000 * float(hand_residual_m)
+    return out
+
+
+def aggregate(rows: Sequence[dict[str, float]]) -> dict[str, float]:
+    """Means over samples; object penetration only over samples with non-zero contact (the
+    paper's rule). Rows lacking a key are skipped for that key."""
+    out: dict[str, float] = {}
+    for key in ("obj_contact_pct", "obst_penet_pct", "ground_cm", "hand_match_mm",
+                "div_samp_cm"):  # fmt: skip
+        vals = [r[key] for r in rows if key in r]
+        if vals:
+            out[key] = float(np.mean(vals))
+    touching = [r["obj_penet_pct"] for r in rows if r.get("obj_contact_pct", 0) > 0]
+    out["obj_penet_pct"] = float(np.mean(touching)) if touching else 0.0
+    return out
+
+
+def instance_metrics(
+    human_vertices: np.ndarray,
+    human_faces: np.ndarray,
+    object_vertices: np.ndarray,
+    obstacle_sdf: ExactSDF | None,
+    hand_residuals_m: Sequence[float] | None = None,
+    sigma: float = 1e-6,
+) -> tuple[dict[str, float], list[dict[str, float]]]:
+    """(aggregate, per-sample rows) for the samples (S, V, 3) of one instance; the aggregate
+    has every key of :data:`METRIC_KEYS`."""
+    rows = [
+        sample_metrics(
+            v,
+            human_faces,
+            object_vertices,
+            obstacle_sdf,
+            None if hand_residuals_m is None else hand_residuals_m[i],
+            sigma,
+        )  # fmt: skip
+        for i, v in enumerate(human_vertices)
+    ]
+    agg = aggregate(rows)
+    agg["div_samp_cm"] = pairwise_diversity_cm(human_vertices)
+    return agg, rows

@@ -1,0 +1,243 @@
+"""A grasping scene: the object to grasp and the obstacles around it, in the world frame
+(z up, metres, floor z = 0).
+
+Scenes are written in YAML; paths are relative to the file::
+
+    units: m                      # of every mesh, position and size in the file (m, cm, mm)
+    object:
+      grab: mug                   # a GRAB object (from myosuite 2.12.2), or
+      # mesh: my_mug.ply          # any mesh file (OBJ, PLY, STL, GLB, OFF)
+      position: [0.0, -0.12, 0.94]  # where the object's bounding-box centre goes
+      rotation_deg: [0, 0, 90]    # extrinsic x, y, z rotations (degrees), optional
+    obstacles:
+      - mesh: cupboard.glb        # a mesh, placed like the object
+        position: [0, 0, 0]
+      - box: [0.8, 0.4, 0.02]     # or a box of these sides, centred at position
+        position: [0.0, 0.0, 0.9]
+
+``load_scene`` raises :class:`SceneError` naming the file and the entry for anything it
+cannot use; :func:`check_feasible` tells why a scene cannot be solved before any search.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+import yaml
+from scipy.spatial.transform import Rotation
+
+from flexgrasp.errors import FlexgraspError, MeshError
+from flexgrasp.geometry.mesh_io import UNIT_SCALE, load_mesh, validate_mesh
+
+#: the example scene shipped with the package: a mug on a shelf of an open cupboard
+DEMO_SCENE = Path(__file__).parent / "data" / "scenes" / "cupboard_mug.yaml"
+
+#: limits of what the embedded right hand can hold and a standing adult can reach
+MAX_GRIP_WIDTH_M = 0.16  # the object's smallest side must fit in the hand
+MAX_OBJECT_EXTENT_M = 0.80  # its largest side must be something one hand lifts
+MAX_REACH_HEIGHT_M = 2.20  # the object's lowest point must be at most this high
+
+
+class SceneError(FlexgraspError, ValueError):
+    """A scene file or scene description cannot be used."""
+
+
+@dataclass
+class Scene:
+    """object_mesh: the object in the world (metres); obstacles: meshes in the world.
+
+    name: a short label for outputs; source: the file it came from, if any.
+    """
+
+    object_mesh: trimesh.Trimesh
+    obstacles: list[trimesh.Trimesh] = field(default_factory=list)
+    name: str = "scene"
+    source: str | None = None
+    object_name: str = "object"
+
+    @property
+    def object_center(self) -> np.ndarray:
+        """(3,) the object's bounding-box centre (metres)."""
+        return self.object_mesh.bounds.mean(0)
+
+    def obstacle_mesh(self) -> trimesh.Trimesh | None:
+        """All obstacles as one mesh (None without obstacles)."""
+        if not self.obstacles:
+            return None
+        return trimesh.util.concatenate(self.obstacles)
+
+
+def _rotation(entry: dict, where: str) -> np.ndarray:
+    if "rotation_deg" in entry and "rotation_matrix" in entry:
+        raise SceneError(f"{where}: give rotation_deg or rotation_matrix, not both")
+    if "rotation_matrix" in entry:
+        R = np.asarray(entry["rotation_matrix"], dtype=np.float64)
+        if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-4):
+            raise SceneError(f"{where}: rotation_matrix must be a 3x3 rotation")
+        return R
+    angles = entry.get("rotation_deg", [0.0, 0.0, 0.0])
+    try:
+        angles = np.asarray(angles, dtype=np.float64).reshape(3)
+    except (TypeError, ValueError):
+        raise SceneError(f"{where}: rotation_deg must be three numbers, got {angles!r}") from None
+    return Rotation.from_euler("xyz", angles, degrees=True).as_matrix()
+
+
+def _vector(entry: dict, key: str, where: str, default=None) -> np.ndarray:
+    value = entry.get(key, default)
+    if value is None:
+        raise SceneError(f"{where}: '{key}' is missing")
+    try:
+        out = np.asarray(value, dtype=np.float64).reshape(3)
+    except (TypeError, ValueError):
+        raise SceneError(f"{where}: '{key}' must be three numbers, got {value!r}") from None
+    if not np.isfinite(out).all():
+        raise SceneError(f"{where}: '{key}' must be finite, got {value!r}")
+    return out
+
+
+def _place(mesh: trimesh.Trimesh, entry: dict, scale: float, where: str, center: bool):
+    """Rotate about the mesh's bounding-box centre (object) or origin, then translate."""
+    R = _rotation(entry, where)
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    pivot = v.min(0) * 0.5 + v.max(0) * 0.5 if center else np.zeros(3)
+    position = _vector(entry, "position", where, [0.0, 0.0, 0.0]) * scale
+    v = (v - pivot) @ R.T + position
+    return trimesh.Trimesh(v, np.asarray(mesh.faces), process=False)
+
+
+def _entry_mesh(entry: Any, base: Path, units: str, where: str) -> tuple[trimesh.Trimesh, str]:
+    if not isinstance(entry, dict):
+        raise SceneError(f"{where}: must be a mapping with 'mesh', 'grab' or 'box'")
+    kinds = [k for k in ("mesh", "grab", "box") if k in entry]
+    if len(kinds) != 1:
+        raise SceneError(f"{where}: give exactly one of 'mesh', 'grab' or 'box', got {kinds}")
+    kind = kinds[0]
+    scale = UNIT_SCALE[units]
+    if kind == "mesh":
+        path = Path(str(entry["mesh"])).expanduser()
+        path = path if path.is_absolute() else base / path
+        try:
+            mesh = load_mesh(path, units=units)
+        except MeshError as exc:
+            raise SceneError(f"{where}: {exc}") from None
+        return mesh, path.stem
+    if kind == "grab":
+        from flexgrasp.train.objects import GRAB_OBJECTS, load_object
+
+        name = str(entry["grab"])
+        if name not in GRAB_OBJECTS:
+            raise SceneError(f"{where}: unknown GRAB object '{name}'; known: {GRAB_OBJECTS}")
+        mesh = load_object(name).copy()  # already metres: not scaled by the file's units
+        return validate_mesh(mesh, name=f"GRAB {name}"), name
+    size = _vector(entry, "box", where) * scale
+    if (size <= 0).any():
+        raise SceneError(f"{where}: box sides must be positive, got {entry['box']!r}")
+    return trimesh.creation.box(extents=size), "box"
+
+
+def scene_from_dict(data: dict, base: Path | None = None, source: str = "<scene>") -> Scene:
+    """A :class:`Scene` from the YAML structure of the module docstring."""
+    if not isinstance(data, dict):
+        raise SceneError(f"{source}: the top level must be a mapping with 'object'")
+    base = Path(base or ".")
+    units = data.get("units", "m")
+    if units not in UNIT_SCALE:
+        raise SceneError(f"{source}: unknown units '{units}'; use one of {sorted(UNIT_SCALE)}")
+    unknown = set(data) - {"units", "object", "obstacles", "name"}
+    if unknown:
+        raise SceneError(f"{source}: unknown keys {sorted(unknown)}")
+    if "object" not in data:
+        raise SceneError(f"{source}: 'object' is missing (the mesh to grasp)")
+    where = f"{source}: object"
+    mesh, object_name = _entry_mesh(data["object"], base, units, where)
+    if "position" not in data["object"]:
+        raise SceneError(f"{where}: 'position' is missing (where its bounding-box centre goes)")
+    obj = _place(mesh, data["object"], UNIT_SCALE[units], where, center=True)
+    obstacles = []
+    entries = data.get("obstacles") or []
+    if not isinstance(entries, list):
+        raise SceneError(f"{source}: 'obstacles' must be a list")
+    for i, entry in enumerate(entries):
+        w = f"{source}: obstacles[{i}]"
+        mesh, _ = _entry_mesh(entry, base, units, w)
+        obstacles.append(_place(mesh, entry, UNIT_SCALE[units], w, center=False))
+    name = str(data.get("name") or (Path(source).stem if source != "<scene>" else "scene"))
+    return Scene(obj, obstacles, name=name, source=source, object_name=object_name)
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read a scene YAML file (see the module docstring)."""
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError(f"scene file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise SceneError(f"{path}: not a valid YAML scene ({exc})") from None
+    return scene_from_dict(data, base=path.parent, source=str(path))
+
+
+def _enclosed(obstacle_sd, center: np.ndarray, rays: int = 256, reach_m: float = 3.0) -> bool:
+    """Every ray from ``center`` meets an obstacle within ``reach_m``: marched in 1 cm steps,
+    a step within 5 mm of a surface counts as a hit, so no wall is stepped over."""
+    from flexgrasp.evaluate.grasp_prior import fibonacci_sphere
+
+    dirs = fibonacci_sphere(rays).numpy().astype(np.float64)
+    dirs = dirs[dirs[:, 2] > -0.2]  # the floor closes the scene from below anyway
+    steps = np.arange(0.02, reach_m, 0.01)
+    pts = center + dirs[:, None, :] * steps[None, :, None]
+    hit = (obstacle_sd(pts.reshape(-1, 3)).reshape(len(dirs), len(steps)) < 0.005).any(1)
+    return bool(hit.all())
+
+
+def check_object(scene: Scene) -> str | None:
+    """Why no human can grasp this object, whatever surrounds it (size, height), or None."""
+    obj = scene.object_mesh
+    extents = np.sort(obj.bounding_box_oriented.primitive.extents)
+    if extents[0] > MAX_GRIP_WIDTH_M or extents[-1] > MAX_OBJECT_EXTENT_M:
+        return (
+            f"the object ({' x '.join(f'{e:.2f}' for e in extents)} m) is larger than a hand can "
+            f"hold (smallest side <= {MAX_GRIP_WIDTH_M} m, largest <= {MAX_OBJECT_EXTENT_M} m)"
+        )
+    low, high = obj.bounds[:, 2]
+    if high < 0.0:
+        return f"the object is below the floor (top at z = {high:.2f} m)"
+    if low > MAX_REACH_HEIGHT_M:
+        return (
+            f"the object is out of reach: its lowest point is {low:.2f} m above the floor "
+            f"(a standing adult reaches about {MAX_REACH_HEIGHT_M} m)"
+        )
+    return None
+
+
+def check_surroundings(scene: Scene, obstacle_sd) -> str | None:
+    """Why the obstacles leave no way to the object (inside one, enclosed), or None.
+
+    obstacle_sd: points (N, 3) -> signed distances (N,) to the obstacles (m, numpy)."""
+    if not scene.obstacles:
+        return None
+    if (obstacle_sd(np.asarray(scene.object_mesh.vertices)) < 0).mean() > 0.5:
+        return "the object lies inside an obstacle (most of its vertices are inside one)"
+    if _enclosed(obstacle_sd, scene.object_center):
+        return (
+            "the object is enclosed by obstacles (a closed container?): every direction "
+            "from it is blocked"
+        )
+    return None
+
+
+def check_feasible(scene: Scene) -> str | None:
+    """Why no human can grasp this object here, or None if the search may try (exact
+    distances; the search reuses its own signed-distance grid instead)."""
+    reason = check_object(scene)
+    if reason is None and scene.obstacles:
+        from flexgrasp.geometry.sdf import ExactSDF
+
+        exact = ExactSDF(scene.obstacles, margin_m=0.0)
+        reason = check_surroundings(scene, lambda p: exact.query(p)[0])
+    return reason

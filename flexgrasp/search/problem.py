@@ -1,0 +1,243 @@
+"""One grasping problem (a scene, the models, the priors) and the differentiable evaluation
+of a batch of candidate humans, shared by FLEX and the baseline search methods.
+
+A candidate is (pose latent v, grasp latent w, approach rotation alpha, pelvis position
+t_xy, yaw) and, only when the pose-ground prior is switched off, (pitch, roll). Its body:
+pose = P(v); pelvis pitch and roll from the pose-ground prior; orientation Rz(yaw) Ry(roll)
+Rx(pitch); right-hand fingers from the grasp; lowered so that its lowest vertex touches
+z = 0. Its grasp: G(w, alpha, object) in the world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+import torch
+
+from flexgrasp.config import Config
+from flexgrasp.geometry.sdf import ExactSDF, SDFGrid
+from flexgrasp.models.base import BodyModel
+from flexgrasp.models.vertex_sets import farthest_point_sampling
+from flexgrasp.priors.base import GraspPrior, PoseGroundPrior, PosePrior, ground_orientation
+from flexgrasp.scene import Scene
+from flexgrasp.search.losses import (
+    gaze_loss,
+    hand_match_loss,
+    obstacle_connectivity_loss,
+    obstacle_intersection_loss,
+)
+
+LOSS_TERMS = ("hand_match", "obstacle_inter", "obstacle_conn", "gaze")
+
+
+@dataclass
+class Candidates:
+    """Search variables of B candidates (radians, metres).
+
+    pose_latent (B, Dv); grasp_latent (B, Dw); alpha (B, 3) axis-angle; transl_xy (B, 2);
+    yaw (B,); pitch_roll (B, 2), used only without the pose-ground prior.
+    """
+
+    pose_latent: torch.Tensor
+    grasp_latent: torch.Tensor
+    alpha: torch.Tensor
+    transl_xy: torch.Tensor
+    yaw: torch.Tensor
+    pitch_roll: torch.Tensor
+
+    def __len__(self) -> int:
+        return self.pose_latent.shape[0]
+
+    def index(self, idx) -> Candidates:
+        return Candidates(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
+
+    def detach(self) -> Candidates:
+        return Candidates(**{f.name: getattr(self, f.name).detach() for f in fields(self)})
+
+    @staticmethod
+    def cat(parts: list[Candidates]) -> Candidates:
+        return Candidates(
+            **{f.name: torch.cat([getattr(p, f.name) for p in parts]) for f in fields(Candidates)}
+        )
+
+
+@dataclass
+class Evaluation:
+    """Losses (B,) per term and in total, with what they were computed from."""
+
+    total: torch.Tensor
+    terms: dict[str, torch.Tensor]
+    body_pose: torch.Tensor  # (B, Jb, 3)
+    global_orient: torch.Tensor  # (B, 3, 3)
+    transl: torch.Tensor  # (B, 3)
+    hand_pose: torch.Tensor  # (B, Jh, 3)
+    grasp_orient: torch.Tensor  # (B, 3, 3) wrist of the grasp prior's hand
+    grasp_transl: torch.Tensor  # (B, 3)
+    extra: dict = field(default_factory=dict)
+
+
+class GraspProblem:
+    """A scene prepared for the search: the object encoded for the grasp prior, the
+    obstacles as a signed-distance grid, and the body vertex subsets the losses read.
+
+    Vertex subsets (body vertex ids): the subsampled graph (connectivity, obstacle, ground),
+    ``search.hand_match_vertices`` right-hand vertices (hand matching; the wrist region is
+    always in), the soles and the two gaze points. The obstacle intersection and the ground
+    contact are computed on their union, not on all vertices: the paper's sum over all
+    vertices costs 10x more for the same gradient directions; the metrics use all vertices.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        body: BodyModel,
+        pose_prior: PosePrior,
+        ground_prior: PoseGroundPrior,
+        grasp_prior: GraspPrior,
+        cfg: Config,
+        obstacle_exact: ExactSDF | None = None,
+    ):
+        self.scene, self.body, self.cfg = scene, body, cfg
+        self.pose_prior, self.ground_prior, self.grasp_prior = pose_prior, ground_prior, grasp_prior
+        s, g = cfg.search, cfg.geometry
+        self.device = torch.device(cfg.models.device)
+        obj = scene.object_mesh
+        self.object_center = torch.tensor(scene.object_center, dtype=torch.float32)
+        self.object_code = grasp_prior.prepare(
+            np.asarray(obj.vertices, dtype=np.float32), np.asarray(obj.faces)
+        )
+        # obstacles: exact field (metrics, refinement) and its grid around the reachable region
+        self.obstacle_exact = obstacle_exact
+        if self.obstacle_exact is None and scene.obstacles:
+            self.obstacle_exact = ExactSDF(scene.obstacles, margin_m=g.obstacle_margin_m)
+        self.obstacle_grid = None
+        if self.obstacle_exact is not None:
+            c = scene.object_center
+            reach = np.array([[c[0] - 2.0, c[1] - 2.0, 0.0], [c[0] + 2.0, c[1] + 2.0, 2.6]])
+            lo, hi = self.obstacle_exact.bounds
+            bounds = np.stack([np.maximum(lo, reach[0]), np.minimum(hi, reach[1])])
+            if (bounds[1] > bounds[0]).all():
+                self.obstacle_grid = SDFGrid.from_exact(
+                    self.obstacle_exact, voxel_m=g.sdf_voxel_m, padding_m=g.sdf_padding_m,
+                    bounds=bounds, max_voxels=g.sdf_max_voxels,
+                ).to(self.device)  # fmt: skip
+        self._vertex_subsets(s.hand_match_vertices, s.wrist_weight)
+
+    def _vertex_subsets(self, hand_count: int, wrist_weight: float) -> None:
+        vs = self.body.vertex_sets
+        with torch.no_grad():
+            zero = torch.zeros(1, self.body.num_body_joints, 3, device=self.device)
+            rest = self.body(zero).vertices[0].cpu().numpy()
+        n_hand = len(vs.right_hand)
+        if hand_count <= 0 or hand_count >= n_hand:
+            hand_pos = np.arange(n_hand)
+        else:
+            others = np.setdiff1d(np.arange(n_hand), vs.wrist)
+            extra = max(hand_count - len(vs.wrist), 0)
+            pick = others[farthest_point_sampling(rest[vs.right_hand[others]], extra)]
+            hand_pos = np.union1d(vs.wrist, pick)
+        self.hand_body_ids = vs.right_hand[hand_pos]
+        self.hand_model_ids = torch.as_tensor(vs.hand_vertex_ids[hand_pos], device=self.device)
+        w = np.where(np.isin(hand_pos, vs.wrist), wrist_weight, 1.0)
+        self.hand_weights = torch.as_tensor(w, dtype=torch.float32, device=self.device)
+        coarse = vs.subsampled.vertex_ids
+        # the soles decide the floor contact of standing bodies; 64 of them spread over both
+        # feet are as low as all of them to a millimetre
+        soles = vs.soles[farthest_point_sampling(rest[vs.soles], 64)]
+        ids = np.unique(np.concatenate([
+            coarse, self.hand_body_ids, soles, [vs.head_back, vs.head_front]
+        ]))  # fmt: skip
+        self.search_ids = torch.as_tensor(ids, device=self.device)
+        where = {int(v): i for i, v in enumerate(ids)}
+        self.pos_coarse = torch.as_tensor([where[int(v)] for v in coarse], device=self.device)
+        self.pos_hand = torch.as_tensor(
+            [where[int(v)] for v in self.hand_body_ids], device=self.device
+        )
+        self.pos_head = (where[int(vs.head_back)], where[int(vs.head_front)])
+        self.coarse_edges = vs.subsampled.edges
+
+    # ---------------------------------------------------------------- candidates
+    @property
+    def pose_dim(self) -> int:
+        return self.pose_prior.latent_dim
+
+    @property
+    def grasp_dim(self) -> int:
+        return self.grasp_prior.latent_dim
+
+    def obstacle_sd(self, points: torch.Tensor) -> torch.Tensor:
+        """(..., 3) -> signed distance (...) to the thickened obstacles (+1 m without any)."""
+        if self.obstacle_grid is None:
+            return points.new_ones(points.shape[:-1])
+        return self.obstacle_grid(points)
+
+    # ---------------------------------------------------------------- evaluation
+    def evaluate(
+        self,
+        c: Candidates,
+        refine_iters: int | None = 0,
+        weights: dict[str, float] | None = None,
+        use_ground_prior: bool = True,
+        full: bool = False,
+    ) -> Evaluation:
+        """Losses of the candidates; differentiable w.r.t. every candidate tensor.
+
+        refine_iters: RefineNet passes of the grasp prior (None: the prior's own number).
+        weights: per-term weights (default: the configuration's). full: pose all body
+        vertices and all hand vertices (final results), else the search subsets.
+        """
+        s = self.cfg.search
+        w = weights or {
+            "hand_match": s.w_hand_match,
+            "obstacle_inter": s.w_obstacle,
+            "obstacle_conn": s.w_obstacle,
+            "gaze": s.w_gaze,
+        }
+        pose = self.pose_prior.decode(c.pose_latent)
+        if use_ground_prior:
+            ground = self.ground_prior(pose)
+            pitch, roll = ground.pitch, ground.roll
+        else:
+            pitch, roll = c.pitch_roll[:, 0], c.pitch_roll[:, 1]
+        orient = ground_orientation(pitch, roll, c.yaw)
+        grasp = self.grasp_prior.decode(
+            c.grasp_latent, c.alpha, self.object_code,
+            vertex_ids=None if full else self.hand_model_ids, refine_iters=refine_iters,
+        )  # fmt: skip
+        out = self.body(
+            pose, global_orient=orient, right_hand_pose=grasp.hand_pose,
+            vertex_ids=None if full else self.search_ids,
+        )  # fmt: skip
+        # the lowest vertex touches the floor (paper section 4.4)
+        lift = -out.vertices[..., 2].amin(1)
+        transl = torch.cat([c.transl_xy, lift[:, None]], 1)
+        verts = out.vertices + transl[:, None]
+        if full:
+            vs = self.body.vertex_sets
+            body_hand = verts[:, vs.right_hand]
+            grasp_hand = grasp.vertices[:, vs.hand_vertex_ids]
+            weights_h = torch.ones(len(vs.right_hand), device=verts.device)
+            weights_h[torch.as_tensor(vs.wrist)] = s.wrist_weight
+            back, front = verts[:, vs.head_back], verts[:, vs.head_front]
+            sd_all = self.obstacle_sd(verts)
+            sd_coarse = sd_all[:, vs.subsampled.vertex_ids]
+        else:
+            body_hand, grasp_hand = verts[:, self.pos_hand], grasp.vertices
+            weights_h = self.hand_weights
+            sd_all = self.obstacle_sd(verts)
+            sd_coarse = sd_all[:, self.pos_coarse]
+            back, front = verts[:, self.pos_head[0]], verts[:, self.pos_head[1]]
+        terms = {
+            "hand_match": hand_match_loss(body_hand, grasp_hand, weights_h),
+            "obstacle_inter": obstacle_intersection_loss(sd_all),
+            "obstacle_conn": obstacle_connectivity_loss(sd_coarse, self.coarse_edges),
+            "gaze": gaze_loss(back, front, self.object_center.to(verts)),
+        }
+        total = sum(w[k] * terms[k] for k in LOSS_TERMS)
+        extra = {"vertices": verts} if full else {}
+        return Evaluation(
+            total=total, terms=terms, body_pose=pose, global_orient=orient, transl=transl,
+            hand_pose=grasp.hand_pose, grasp_orient=grasp.global_orient,
+            grasp_transl=grasp.transl, extra={**extra, "grasp_vertices": grasp.vertices},
+        )  # fmt: skip

@@ -1,0 +1,165 @@
+"""What a search returns: the kept humans with their parameters, meshes, losses and metrics,
+and the output folder they are written to::
+
+    DIR/result.npz     per sample (K first): body_pose, global_orient, transl,
+                       right_hand_pose, vertices, hand_vertices, grasp_orient, grasp_transl,
+                       alpha, pose_latent, grasp_latent, loss_<term>, loss_total; faces,
+                       hand_faces, object_vertices, object_faces
+    DIR/result.json    feasibility, per-sample losses and metrics, the aggregate metrics,
+                       timings, seed, configuration, versions
+    DIR/sample_NN.ply  each human (NN = rank, 00 is the best)
+    DIR/object.ply, DIR/scene.ply   the object; object and obstacles together
+    DIR/preview.png    the best samples in the scene
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from flexgrasp.scene import Scene
+
+ARRAY_KEYS = (
+    "body_pose", "global_orient", "transl", "right_hand_pose", "vertices", "hand_vertices",
+    "grasp_orient", "grasp_transl", "alpha", "pose_latent", "grasp_latent",
+)  # fmt: skip
+
+
+@dataclass
+class Result:
+    """K generated humans for one scene, best first (metres, radians).
+
+    arrays: name -> (K, ...) numpy arrays (:data:`ARRAY_KEYS`); losses: term -> (K,), with
+    "total"; sample_metrics: one dict per sample; metrics: the aggregate over the samples
+    (keys of :data:`flexgrasp.evaluate.metrics.METRIC_KEYS`); feasible/reason: whether any
+    sample joins body and grasp (hands within ``search.max_hand_residual_mm``), and why not.
+    """
+
+    scene: Scene
+    faces: np.ndarray
+    hand_faces: np.ndarray
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    losses: dict[str, np.ndarray] = field(default_factory=dict)
+    sample_metrics: list[dict] = field(default_factory=list)
+    metrics: dict = field(default_factory=dict)
+    feasible: bool = True
+    reason: str | None = None
+    interrupted: bool = False
+    info: dict = field(default_factory=dict)  # method, seed, timings, config, history
+
+    def __len__(self) -> int:
+        return len(self.arrays.get("vertices", ()))
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """(K, V, 3) body vertices of the samples, best first."""
+        return self.arrays["vertices"]
+
+    # ------------------------------------------------------------------ output
+    def to_json(self) -> dict:
+        samples = []
+        for k in range(len(self)):
+            samples.append({
+                "rank": k,
+                "loss": float(self.losses["total"][k]),
+                "losses": {t: float(v[k]) for t, v in self.losses.items() if t != "total"},
+                "metrics": self.sample_metrics[k] if k < len(self.sample_metrics) else {},
+                "feasible": bool(self.sample_metrics[k].get("feasible", True))
+                if k < len(self.sample_metrics) else None,
+                "mesh": f"sample_{k:02d}.ply",
+            })  # fmt: skip
+        return {
+            "scene": self.scene.name,
+            "scene_file": self.scene.source,
+            "object": self.scene.object_name,
+            "feasible": self.feasible,
+            "reason": self.reason,
+            "interrupted": self.interrupted,
+            "samples_kept": len(self),
+            "metrics": self.metrics,
+            "samples": samples,
+            **self.info,
+            "versions": versions(),
+        }
+
+    def save(self, out_dir: str | Path, preview: bool = True) -> list[Path]:
+        """Write the output folder (module docstring); returns the files written. Each file
+        is written to a temporary name first, so an interrupted write leaves no torn file."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        written = []
+        obj = self.scene.object_mesh
+        arrays = {k: v for k, v in self.arrays.items()}
+        arrays.update({f"loss_{k}": v for k, v in self.losses.items()})
+        arrays.update(faces=self.faces, hand_faces=self.hand_faces,
+                      object_vertices=np.asarray(obj.vertices, dtype=np.float32),
+                      object_faces=np.asarray(obj.faces))  # fmt: skip
+        written.append(_atomic(out / "result.npz", lambda p: np.savez_compressed(p, **arrays)))
+        for k in range(len(self)):
+            mesh = trimesh.Trimesh(self.vertices[k], self.faces, process=False)
+            written.append(
+                _atomic(out / f"sample_{k:02d}.ply", lambda p, m=mesh: m.export(p, "ply"))
+            )
+        written.append(_atomic(out / "object.ply", lambda p: obj.export(p, "ply")))
+        scene_mesh = _scene_mesh(self.scene)
+        written.append(_atomic(out / "scene.ply", lambda p: scene_mesh.export(p, "ply")))
+        if preview and len(self):
+            from flexgrasp.viz.preview import preview_image
+
+            written.append(_atomic(out / "preview.png", lambda p: preview_image(self, p)))
+        text = json.dumps(self.to_json(), indent=2, default=_json_default)
+        written.append(_atomic(out / "result.json", lambda p: Path(p).write_text(text)))
+        return written
+
+
+def _scene_mesh(scene: Scene) -> trimesh.Trimesh:
+    """Object (orange) and obstacles (grey) in one coloured mesh."""
+    parts = []
+    for mesh, rgba in [(scene.object_mesh, (230, 120, 30, 255))] + [
+        (o, (170, 170, 165, 255)) for o in scene.obstacles
+    ]:
+        m = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+        m.visual.vertex_colors = np.tile(np.array(rgba, dtype=np.uint8), (len(m.vertices), 1))
+        parts.append(m)
+    return trimesh.util.concatenate(parts)
+
+
+def _atomic(path: Path, write) -> Path:
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    write(str(tmp))
+    os.replace(tmp, path)
+    return path
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, Path):
+        return str(x)
+    raise TypeError(f"not JSON serializable: {type(x).__name__}")
+
+
+def versions() -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version()}
+    for pkg in ("flexgrasp", "torch", "numpy", "anny", "trimesh", "libigl"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            pass
+    return out
+
+
+def load_result_arrays(out_dir: str | Path) -> dict[str, np.ndarray]:
+    """The arrays of ``DIR/result.npz`` as a dict."""
+    with np.load(Path(out_dir) / "result.npz") as data:
+        return {k: data[k] for k in data.files}
