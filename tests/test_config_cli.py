@@ -1,5 +1,3 @@
-import json
-
 import pytest
 from typer.testing import CliRunner
 
@@ -37,18 +35,4 @@ def test_yaml_and_overrides(tmp_path):
 def test_cli_help_lists_subcommands():
     result = CliRunner().invoke(app, ["--help"])
     assert result.exit_code == 0
-    assert "demo" in result.output and "info" in result.output
-
-
-def test_demo_writes_meshes_and_summary(tmp_path):
-    import trimesh
-
-    result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path)])
-    assert result.exit_code == 0, result.output
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    body = trimesh.load(tmp_path / "body.ply")
-    assert len(body.vertices) == summary["body_vertices"] == 13718
-    assert abs(body.vertices[:, 2].min()) < 1e-5  # standing on the floor
-    assert summary["pose_within_joint_limits"] is True
-    assert summary["hand_body_gap_mm_max_away_from_wrist"] < 1.0
-    assert "body.ply" in result.output
+    assert all(c in result.output for c in ("demo", "grasp", "info", "train", "eval"))

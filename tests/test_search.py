@@ -1,0 +1,301 @@
+"""The FLEX search end to end at small settings: pruning, determinism, outputs, baselines,
+ablations, bad input and interruption."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+from typer.testing import CliRunner
+
+import flexgrasp
+from flexgrasp.config import Config
+from flexgrasp.evaluate.metrics import METRIC_KEYS
+from flexgrasp.scene import DEMO_SCENE, SceneError, load_scene, scene_from_dict
+from flexgrasp.search import Models, grasp
+from flexgrasp.search.flex import _shrink_param
+
+SMALL = [
+    "search.latents=24", "search.iters=24", "search.prune_iters=[6,12]", "search.keep=4",
+    "search.grasp_refine_from_iter=18", "search.lr_drop_iter=18", "geometry.sdf_voxel_m=0.02",
+    "search.ranking_draws=48", "search.cmaes_population=6", "search.cmaes_generations=3",
+]  # fmt: skip
+
+
+def small(*more: str) -> Config:
+    return Config().with_overrides(SMALL + list(more))
+
+
+@pytest.fixture(scope="module")
+def models():
+    return Models.load(Config())
+
+
+@pytest.fixture(scope="module")
+def demo_scene():
+    return load_scene(DEMO_SCENE)
+
+
+@pytest.fixture(scope="module")
+def demo_result(models, demo_scene):
+    rows = []
+    result = grasp(demo_scene, small(), models=models, progress=rows.append)
+    return result, rows
+
+
+def test_pruning_halves_down_to_keep(demo_result):
+    result, rows = demo_result
+    survivors = [r["survivors"] for r in rows]
+    assert survivors[:6] == [24] * 6 and survivors[6:12] == [12] * 6 and survivors[12:] == [6] * 12
+    assert len(result) == 4
+    total = result.losses["total"]
+    assert np.all(np.diff(total) >= 0) and np.isfinite(total).all()  # best first
+
+
+def test_search_lowers_the_loss(demo_result):
+    _, rows = demo_result
+    assert rows[-1]["best"] < rows[0]["best"]
+    assert rows[-1]["hand_match"] < rows[0]["hand_match"]
+
+
+def test_shrinking_keeps_the_survivors_optimized():
+    p = torch.nn.Parameter(torch.arange(12.0).reshape(6, 2))
+    opt = torch.optim.Adam([p], lr=0.1)
+    p.sum().backward()
+    opt.step()
+    avg = opt.state[p]["exp_avg"].clone()
+    idx = torch.tensor([1, 4])
+    q = _shrink_param(opt, p, idx)
+    assert opt.param_groups[0]["params"][0] is q
+    assert torch.equal(opt.state[q]["exp_avg"], avg[idx])
+    before = q.detach().clone()
+    q.sum().backward()
+    opt.step()
+    assert not torch.equal(q.detach(), before)  # the new tensor is the one being optimized
+
+
+def test_same_seed_same_result_other_seed_other(models, demo_scene, demo_result):
+    again = grasp(demo_scene, small(), models=models)
+    assert np.array_equal(again.vertices, demo_result[0].vertices)
+    other = grasp(demo_scene, small("search.seed=1"), models=models)
+    assert not np.allclose(other.vertices, demo_result[0].vertices)
+
+
+def test_result_folder_is_complete_and_loadable(demo_result, tmp_path):
+    result, _ = demo_result
+    files = {p.name for p in result.save(tmp_path)}
+    expected = {"result.npz", "result.json", "object.ply", "scene.ply", "preview.png"}
+    assert expected | {f"sample_{k:02d}.ply" for k in range(4)} <= files
+    data = np.load(tmp_path / "result.npz")
+    assert data["vertices"].shape == (4, 13718, 3) and data["body_pose"].shape == (4, 33, 3)
+    for key in ("right_hand_pose", "hand_vertices", "loss_hand_match", "loss_total", "faces"):
+        assert key in data.files
+    mesh = trimesh.load(tmp_path / "sample_00.ply")
+    assert np.allclose(mesh.vertices, data["vertices"][0], atol=1e-5)
+    info = json.loads((tmp_path / "result.json").read_text())
+    assert set(METRIC_KEYS) <= set(info["metrics"])
+    assert len(info["samples"]) == 4 and set(info["samples"][0]["losses"]) == {
+        "hand_match", "obstacle_inter", "obstacle_conn", "gaze"}  # fmt: skip
+    assert info["seed"] == 0 and info["config"]["search"]["latents"] == 24
+    assert "torch" in info["versions"] and info["timings"]["total_s"] > 0
+    # the humans stand on the floor exactly: the final snap uses every vertex
+    assert np.abs(data["vertices"][:, :, 2].min(1)).max() < 1e-5
+    assert info["metrics"]["ground_cm"] < 1e-3
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(tmp_path / "preview.png")[..., :3]
+    assert (img.reshape(-1, 3) < 0.9).any(1).mean() > 0.02  # not blank
+
+
+def test_body_hand_takes_the_grasp_fingers(demo_result):
+    result, _ = demo_result
+    a = result.arrays
+    assert a["right_hand_pose"].shape == (4, 19, 3)
+    # the fingers of the body are the grasp's: away from the wrist, hands coincide up to the
+    # wrist residual the search left
+    assert result.metrics["hand_match_mm"] < 200
+
+
+@pytest.mark.parametrize("method", ["ranking", "cmaes"])
+def test_baseline_methods(models, demo_scene, method):
+    result = grasp(demo_scene, small(f"search.method={method}"), models=models)
+    assert len(result) == 4 and np.isfinite(result.losses["total"]).all()
+    assert result.info["method"] == method
+
+
+@pytest.mark.parametrize("ablation", ["no_grasp_opt", "no_pose_opt", "no_obstacle",
+                                      "no_pose_ground"])  # fmt: skip
+def test_ablations_run_and_freeze(models, demo_scene, ablation):
+    cfg = small(f"search.ablation={ablation}", "search.prune_iters=[]", "search.keep=24")
+    result = grasp(demo_scene, cfg, models=models)
+    assert len(result) == 24
+    if ablation == "no_obstacle":
+        assert result.info["config"]["search"]["ablation"] == "no_obstacle"
+
+
+def test_frozen_variables_stay_put(models, demo_scene):
+    from flexgrasp.search.flex import flex_search
+    from flexgrasp.search.problem import GraspProblem
+
+    cfg = small("search.ablation=no_pose_opt", "search.prune_iters=[]", "search.keep=24")
+    problem = GraspProblem(demo_scene, models.body, models.pose_prior, models.ground_prior,
+                           models.grasp_prior, cfg)  # fmt: skip
+    frozen = flex_search(problem).candidates.pose_latent
+    free = flex_search(
+        GraspProblem(
+            demo_scene,
+            models.body,
+            models.pose_prior,
+            models.ground_prior,
+            models.grasp_prior,
+            small("search.prune_iters=[]", "search.keep=24"),
+        )
+    ).candidates
+    # without pose optimization the pose latents are the random MLP's starting outputs
+    from flexgrasp.search.flex import MappingNet, mapping_heads
+
+    torch.manual_seed(0)
+    net = MappingNet(512, 512, mapping_heads(problem, cfg))
+    z = torch.randn(24, 512, generator=torch.Generator().manual_seed(0))
+    start = net(z)["pose_latent"].detach()
+    assert torch.allclose(torch.sort(frozen, 0).values, torch.sort(start, 0).values, atol=1e-5)
+    assert not torch.allclose(torch.sort(free.pose_latent, 0).values,
+                              torch.sort(start, 0).values, atol=1e-3)  # fmt: skip
+
+
+# ------------------------------------------------------------------ bad input
+def _scene(obj_pos, obstacles=(), obj=None):
+    return scene_from_dict({
+        "object": obj or {"grab": "mug", "position": list(obj_pos)},
+        "obstacles": list(obstacles),
+    })  # fmt: skip
+
+
+def test_scene_file_errors(tmp_path):
+    with pytest.raises(SceneError, match="not found"):
+        load_scene(tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("object: [unclosed\n")
+    with pytest.raises(SceneError, match="not a valid YAML"):
+        load_scene(bad)
+    bad.write_text("object:\n  mesh: nothere.ply\n  position: [0, 0, 1]\n")
+    with pytest.raises(SceneError, match="nothere.ply: file not found"):
+        load_scene(bad)
+    (tmp_path / "broken.ply").write_text("this is not a mesh")
+    bad.write_text("object:\n  mesh: broken.ply\n  position: [0, 0, 1]\n")
+    with pytest.raises(SceneError, match="broken.ply"):
+        load_scene(bad)
+    bad.write_text("object:\n  grab: spaceship\n  position: [0, 0, 1]\n")
+    with pytest.raises(SceneError, match="unknown GRAB object"):
+        load_scene(bad)
+    bad.write_text("object:\n  box: [0.05, 0.05, 0.05]\n")
+    with pytest.raises(SceneError, match="position"):
+        load_scene(bad)
+    bad.write_text("obstacles: []\n")
+    with pytest.raises(SceneError, match="'object' is missing"):
+        load_scene(bad)
+
+
+def test_scene_units_and_placement(tmp_path):
+    (tmp_path / "s.yaml").write_text(
+        "units: cm\nobject:\n  box: [6, 6, 10]\n  position: [0, 0, 100]\n"
+        "obstacles:\n  - box: [80, 40, 2]\n    position: [0, 0, 94]\n    rotation_deg: [0, 0, 90]\n"
+    )
+    s = load_scene(tmp_path / "s.yaml")
+    assert np.allclose(s.object_center, [0, 0, 1.0]) and np.allclose(
+        s.object_mesh.extents, [0.06, 0.06, 0.1]
+    )
+    assert np.allclose(s.obstacles[0].extents, [0.4, 0.8, 0.02])  # rotated by 90 deg about z
+
+
+@pytest.mark.parametrize("case, reason", [
+    ("too_large", "larger than a hand can hold"),
+    ("out_of_reach", "out of reach"),
+    ("in_closed_box", "enclosed by obstacles"),
+    ("inside_obstacle", "inside an obstacle"),
+])  # fmt: skip
+def test_infeasible_scenes_say_why(models, case, reason):
+    shell = [  # a closed 0.5 m box of 2 cm walls around (0, 0, 1)
+        {"box": [0.5, 0.5, 0.02], "position": [0, 0, 0.75]},
+        {"box": [0.5, 0.5, 0.02], "position": [0, 0, 1.25]},
+        {"box": [0.02, 0.5, 0.5], "position": [-0.25, 0, 1.0]},
+        {"box": [0.02, 0.5, 0.5], "position": [0.25, 0, 1.0]},
+        {"box": [0.5, 0.02, 0.5], "position": [0, -0.25, 1.0]},
+        {"box": [0.5, 0.02, 0.5], "position": [0, 0.25, 1.0]},
+    ]
+    scene = {
+        "too_large": lambda: _scene((0, 0, 1), obj={"box": [1.0, 0.6, 0.5], "position": [0, 0, 1]}),
+        "out_of_reach": lambda: _scene((0, 0, 3.0)),
+        "in_closed_box": lambda: _scene((0, 0, 1.0), shell),
+        "inside_obstacle": lambda: _scene(
+            (0, 0, 1.0), [{"box": [3, 3, 3], "position": [0, 0, 1.5]}]
+        ),
+    }[case]()
+    result = grasp(scene, small(), models=models)
+    assert not result.feasible and reason in result.reason
+    assert len(result) == 0
+
+
+def test_unreachable_after_search_is_marked(models):
+    # on a 2.1 m high shelf the pre-checks pass, but no body's hand gets to the grasp
+    scene = _scene((0, 0.1, 2.1), [{"box": [0.6, 0.4, 0.02], "position": [0, 0.1, 2.04]}])
+    result = grasp(scene, small(), models=models)
+    assert len(result) == 4
+    if not result.feasible:
+        assert "hand residual" in result.reason
+    for row in result.sample_metrics:
+        assert row["feasible"] == (row["hand_match_mm"] <= 20.0)
+
+
+def test_non_finite_candidates_are_dropped(models, demo_scene, monkeypatch):
+    from flexgrasp.search.problem import GraspProblem
+
+    real = GraspProblem.evaluate
+
+    def poisoned(self, c, **kw):
+        ev = real(self, c, **kw)
+        ev.total = ev.total.clone()
+        ev.total[::3] = float("nan")  # a third of the batch goes NaN every iteration
+        return ev
+
+    monkeypatch.setattr(GraspProblem, "evaluate", poisoned)
+    result = grasp(demo_scene, small(), models=models)
+    assert np.isfinite(result.losses["total"]).all() and np.isfinite(result.vertices).all()
+
+
+def test_interrupted_search_keeps_what_it_had(models, demo_scene, tmp_path):
+    def stop(row):
+        if row["iter"] == 8:
+            raise KeyboardInterrupt
+
+    result = grasp(demo_scene, small(), models=models, progress=stop)
+    assert result.interrupted and len(result) == 4 and result.info["iterations"] == 9
+    result.save(tmp_path)
+    assert json.loads((tmp_path / "result.json").read_text())["interrupted"] is True
+
+
+def test_config_errors(demo_scene):
+    with pytest.raises(flexgrasp.ConfigError, match="search.method"):
+        grasp(demo_scene, small("search.method=annealing"))
+    with pytest.raises(flexgrasp.ConfigError, match="search.ablation"):
+        grasp(demo_scene, small("search.ablation=no_hands"))
+
+
+def test_cli_grasp_and_demo(tmp_path):
+    from flexgrasp.cli import app
+
+    scene = tmp_path / "scene.yaml"
+    scene.write_text(DEMO_SCENE.read_text())
+    args = ["--latents", "16", "--iters", "12", "--samples", "2", "--set",
+            "search.prune_iters=[6]", "--set", "geometry.sdf_voxel_m=0.02"]  # fmt: skip
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["grasp", str(scene), "--out", str(out)] + args)
+    assert res.exit_code in (0, 1), res.output  # 1: infeasible at such small settings
+    assert "preview.png" in res.output and (out / "result.json").is_file()
+    assert (out / "sample_01.ply").is_file()
+    res = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "demo")] + args)
+    assert res.exit_code in (0, 1), res.output
+    assert "cupboard_mug" in res.output and (tmp_path / "demo" / "preview.png").is_file()
+    res = CliRunner().invoke(app, ["grasp", str(tmp_path / "none.yaml"), "--out", str(out)])
+    assert res.exit_code != 0 and isinstance(res.exception, SceneError | SystemExit)

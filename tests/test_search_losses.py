@@ -1,0 +1,81 @@
+"""The FLEX loss terms on constructed cases with the real anny body."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from flexgrasp.geometry.sdf import ExactSDF, SDFGrid
+from flexgrasp.search.losses import (
+    gaze_loss,
+    hand_match_loss,
+    obstacle_connectivity_loss,
+    obstacle_intersection_loss,
+)
+
+
+@pytest.fixture(scope="module")
+def standing(anny_body):
+    """The A-pose body standing on the floor, all vertices (1, V, 3)."""
+    with torch.no_grad():
+        v = anny_body(torch.zeros(1, anny_body.num_body_joints, 3)).vertices
+    return v - torch.tensor([0.0, 0.0, float(v[0, :, 2].min())])
+
+
+def _slab_sd(center) -> SDFGrid:
+    slab = trimesh.creation.box(extents=[2.0, 2.0, 0.05])
+    slab.apply_translation(center)
+    return SDFGrid.from_exact(ExactSDF([slab], margin_m=0.005), voxel_m=0.02)
+
+
+def test_hand_match_is_the_weighted_mean_distance():
+    a = torch.zeros(2, 4, 3)
+    b = a.clone()
+    b[0, :, 0] = 0.01  # 1 cm everywhere
+    b[1, 0, 2] = 0.04  # 4 cm on the (x3) first vertex only
+    w = torch.tensor([3.0, 1.0, 1.0, 1.0])
+    loss = hand_match_loss(a, b, w)
+    assert torch.allclose(loss, torch.tensor([0.01, 3 * 0.04 / 6]))
+
+
+def test_body_through_a_slab_is_disconnected_and_intersecting(anny_body, standing):
+    coarse = anny_body.vertex_sets.subsampled
+    ids = torch.as_tensor(coarse.vertex_ids)
+    through = _slab_sd([0.0, 0.0, 1.0])(standing)  # a table top cutting the torso
+    beside = _slab_sd([0.0, 0.0, 2.2])(standing)  # the same slab above the head
+    assert float(obstacle_intersection_loss(through)) > 1e-4
+    assert float(obstacle_intersection_loss(beside)) == 0.0
+    conn_through = obstacle_connectivity_loss(through[:, ids], coarse.edges)
+    conn_beside = obstacle_connectivity_loss(beside[:, ids], coarse.edges)
+    assert float(conn_through) > 1e-3
+    assert float(conn_beside) == 0.0
+
+
+def test_connectivity_penalizes_the_smaller_part_by_its_distance():
+    # a chain of 5 vertices, the middle one inside: {0, 1} and {3, 4} split; the largest
+    # (first by ties) stays, the other is penalized by its distances
+    edges = np.array([[0, 1], [1, 2], [2, 3], [3, 4], [4, 5]])
+    sd = torch.tensor([[0.1, 0.2, -0.05, 0.3, 0.4, 0.5]], requires_grad=True)
+    loss = obstacle_connectivity_loss(sd, edges)
+    assert torch.allclose(loss, torch.tensor([(0.1 + 0.2) / 6]))
+    loss.sum().backward()
+    assert sd.grad[0, 0] > 0 and sd.grad[0, 3] == 0  # pushes the cut-off part to the obstacle
+
+
+def test_gaze_loss_is_the_angle_to_the_target():
+    back = torch.zeros(3, 3)
+    front = torch.tensor([[0.0, -1.0, 0.0]] * 3)
+    targets = torch.tensor([[0.0, -2.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    angle = gaze_loss(back, front, targets)
+    assert torch.allclose(angle, torch.tensor([0.0, math.pi / 2, math.pi]), atol=2e-3)
+
+
+def test_gaze_of_a_body_looking_at_and_away(anny_body, standing):
+    vs = anny_body.vertex_sets
+    back, front = standing[:, vs.head_back], standing[:, vs.head_front]
+    ahead = front + torch.tensor([0.0, -1.0, 0.0])  # the body faces -y
+    behind = back + torch.tensor([0.0, 1.0, 0.0])
+    assert float(gaze_loss(back, front, ahead[0])) < 0.2
+    assert float(gaze_loss(back, front, behind[0])) > math.pi - 0.2
