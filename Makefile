@@ -32,6 +32,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/geometry.py
 	$(BIN)/python bench/grasp_prior.py
+	$(BIN)/python bench/search.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .ruff_cache

@@ -117,7 +117,7 @@ class SearchConfig:
     wrist_weight: float = 3.0
     hand_match_vertices: int = 256  # right-hand vertices matched in the search (0: all)
     grasp_refine_iters: int = 3  # RefineNet passes in the last iterations and the result
-    grasp_refine_from_iter: int = 400  # before this, CoarseNet alone (4x cheaper)
+    grasp_refine_from_iter: int = 450  # before this, CoarseNet alone (4x cheaper)
     # start: pelvis at U(min, min + radius) from the object, on free floor, facing it +- spread
     init_transl_radius_m: float = 0.5
     init_min_distance_m: float = 0.25

@@ -217,9 +217,10 @@ class AnnyHand(HandModel):
 
     def forward(self, hand_pose, global_orient, transl, vertex_ids=None) -> ModelOutput:
         batch = hand_pose.shape[0]
-        if hand_pose.shape[1:] != (self.num_joints, 3):
+        if hand_pose.shape[1:] not in ((self.num_joints, 3), (self.num_joints, 3, 3)):
             raise ValueError(
-                f"hand_pose must be (B, {self.num_joints}, 3), got {tuple(hand_pose.shape)}"
+                f"hand_pose must be (B, {self.num_joints}, 3) or (B, {self.num_joints}, 3, 3), "
+                f"got {tuple(hand_pose.shape)}"
             )
         rot = {self._finger_idx: as_rotmat(hand_pose, 3)}
         verts, pr, pt = self.layer.pose(rot, batch, vertex_ids)

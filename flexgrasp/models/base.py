@@ -102,7 +102,7 @@ class HandModel(ABC, torch.nn.Module):
     ) -> ModelOutput:
         """Pose the hand.
 
-        hand_pose: (B, Jh, 3) axis-angle per finger joint (radians).
+        hand_pose: (B, Jh, 3) axis-angle per finger joint (radians), or (B, Jh, 3, 3).
         global_orient: (B, 3) axis-angle or (B, 3, 3) rotation of the wrist frame in the world.
         transl: (B, 3) world position of the wrist joint (metres).
         vertex_ids: optional (K,) subset of vertices to evaluate (fast path).
@@ -156,7 +156,8 @@ class BodyModel(ABC, torch.nn.Module):
         body_pose: (B, Jb, 3) axis-angle per body joint (radians).
         global_orient: (B, 3) axis-angle or (B, 3, 3); identity when None.
         transl: (B, 3) world root position (metres); zero when None.
-        right_hand_pose: (B, Jh, 3) finger pose, shared 1:1 with the paired hand model.
+        right_hand_pose: (B, Jh, 3) finger pose (or (B, Jh, 3, 3)), shared 1:1 with the paired
+            hand model.
         vertex_ids: optional (K,) subset of vertices to evaluate; the shape is baked once,
             so this costs kinematics plus skinning of K vertices only.
         """

@@ -96,8 +96,14 @@ class ManoHand(HandModel):
 
     def forward(self, hand_pose, global_orient, transl, vertex_ids=None) -> ModelOutput:
         b = hand_pose.shape[0]
+        if hand_pose.shape[1:] == (15, 3, 3):
+            import roma
+
+            hand_pose = roma.rotmat_to_rotvec(hand_pose)
         if hand_pose.shape[1:] != (15, 3):
-            raise ValueError(f"hand_pose must be (B, 15, 3), got {tuple(hand_pose.shape)}")
+            raise ValueError(
+                f"hand_pose must be (B, 15, 3) or (B, 15, 3, 3), got {tuple(hand_pose.shape)}"
+            )
         zeros = hand_pose.new_zeros(b, 3)
         out = self.mano(
             hand_pose=hand_pose.reshape(b, 45),

@@ -90,13 +90,16 @@ class Grasp:
 
     hand_pose: (B, Jh, 3) finger joints, axis-angle in the hand model's joint frames;
     global_orient: (B, 3, 3) world rotation of the hand's wrist frame;
-    transl: (B, 3) wrist joint position; vertices: (B, Vh, 3) hand vertices.
+    transl: (B, 3) wrist joint position; vertices: (B, Vh, 3) hand vertices;
+    hand_rotmat: (B, Jh, 3, 3) the finger rotations as matrices, where the prior has them
+    (models take them as they are: cheaper and smoother to differentiate than axis-angle).
     """
 
     hand_pose: torch.Tensor
     global_orient: torch.Tensor
     transl: torch.Tensor
     vertices: torch.Tensor
+    hand_rotmat: torch.Tensor | None = None
 
 
 class GraspPrior(ABC, torch.nn.Module):

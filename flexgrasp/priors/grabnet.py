@@ -172,16 +172,17 @@ class ObjectCode:
                    torch.full((3,), -half, dtype=torch.float32), voxel_m)  # fmt: skip
 
     def distance(self, points: torch.Tensor) -> torch.Tensor:
-        """points (..., 3) in the centred object frame -> distances (...); differentiable.
-        Outside the lattice: the border value plus the distance to the lattice."""
-        half = -float(self.origin[0])
-        g = (points / half).clamp(-1, 1)
-        out = nn.functional.grid_sample(
-            self.values[None, None], g.reshape(1, 1, 1, -1, 3), mode="bilinear",
-            padding_mode="border", align_corners=True,
-        ).reshape(points.shape[:-1])  # fmt: skip
-        outside = (points.abs() - half).clamp_min(0).norm(dim=-1)
-        return out + outside
+        """points (..., 3) in the centred object frame -> distances (...); differentiable
+        w.r.t. the points. Trilinear in the lattice (the same values as ``grid_sample`` with
+        aligned corners, about twice as fast with its gradient); outside it, the border value
+        plus the distance to the lattice."""
+        grid = self.__dict__.get("_grid")
+        if grid is None or grid.values.device != points.device:
+            from flexgrasp.geometry.sdf import SDFGrid
+
+            grid = SDFGrid(self.values, self.origin.cpu().numpy(), self.voxel).to(points.device)
+            self.__dict__["_grid"] = grid
+        return grid(points)
 
 
 class GrabNetPrior(GraspPrior):
@@ -207,8 +208,9 @@ class GrabNetPrior(GraspPrior):
         return ObjectCode.build(object_vertices, faces)
 
     def _pose_hand(self, rot: torch.Tensor, transl: torch.Tensor, vertex_ids=None):
-        return self.hand(roma.rotmat_to_rotvec(rot[:, 1:]), rot[:, 0],
-                         transl + self.wrist_offset, vertex_ids=vertex_ids)  # fmt: skip
+        # finger rotations go to the hand model as matrices: no round trip through axis-angle
+        return self.hand(rot[:, 1:], rot[:, 0], transl + self.wrist_offset,
+                         vertex_ids=vertex_ids)  # fmt: skip
 
     def decode_canonical(self, latent: torch.Tensor, alpha_rot: torch.Tensor, code: ObjectCode,
                          refine_iters: int | None = None):  # fmt: skip
@@ -239,9 +241,9 @@ class GrabNetPrior(GraspPrior):
         rot, transl = self.decode_canonical(latent, A, code, refine_iters)
         wrist = A @ rot[:, 0]
         wrist_pos = (A @ (transl + self.wrist_offset)[..., None])[..., 0] + code.center
-        hand_pose = roma.rotmat_to_rotvec(rot[:, 1:])
-        verts = self.hand(hand_pose, wrist, wrist_pos, vertex_ids=vertex_ids).vertices
-        return Grasp(hand_pose=hand_pose, global_orient=wrist, transl=wrist_pos, vertices=verts)
+        verts = self.hand(rot[:, 1:], wrist, wrist_pos, vertex_ids=vertex_ids).vertices
+        return Grasp(hand_pose=roma.rotmat_to_rotvec(rot[:, 1:]), global_orient=wrist,
+                     transl=wrist_pos, vertices=verts, hand_rotmat=rot[:, 1:])  # fmt: skip
 
 
 def save_grasp_prior(prior: GrabNetPrior, path, **meta) -> None:

@@ -205,8 +205,9 @@ class GraspProblem:
             c.grasp_latent, c.alpha, self.object_code,
             vertex_ids=None if full else self.hand_model_ids, refine_iters=refine_iters,
         )  # fmt: skip
+        fingers = grasp.hand_pose if grasp.hand_rotmat is None else grasp.hand_rotmat
         out = self.body(
-            pose, global_orient=orient, right_hand_pose=grasp.hand_pose,
+            pose, global_orient=orient, right_hand_pose=fingers,
             vertex_ids=None if full else self.search_ids,
         )  # fmt: skip
         # the lowest vertex touches the floor (paper section 4.4)

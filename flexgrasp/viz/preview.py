@@ -23,12 +23,12 @@ def scene_items(scene, obstacle_alpha: float = 0.35) -> list[MeshItem]:
 
 
 def _view_azimuth(result) -> float:
-    """Look from the side the humans stand on (their mean pelvis around the object), 35 deg
-    off their axis so the hand is not hidden behind the body."""
+    """Look from beside the humans (70 deg off the line from the object to their mean pelvis):
+    from behind them the body hides the hand, from the object's side furniture does."""
     c = result.scene.object_center
     d = result.arrays["transl"][:, :2].mean(0) - c[:2]
     # view_rotation's azimuth 0 looks from -y towards +y
-    return float(np.degrees(np.arctan2(d[0], -d[1]))) + 35.0
+    return float(np.degrees(np.arctan2(d[0], -d[1]))) + 70.0
 
 
 def preview_image(result, path: str | Path, together: int = 5, alone: int = 4) -> Path:

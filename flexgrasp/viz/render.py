@@ -84,7 +84,13 @@ def draw_meshes(
         )
         ax.add_collection(floor_poly)
     ax.add_collection(
-        PolyCollection(polys[order], facecolors=colors[order], edgecolors="none", zorder=1)
+        PolyCollection(
+            polys[order],
+            facecolors=colors[order],
+            edgecolors=colors[order],
+            linewidths=0.15,
+            zorder=1,
+        )
     )
     lo, hi = bounds
     box = np.array(
