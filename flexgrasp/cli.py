@@ -214,8 +214,96 @@ def train_grasp_prior_cmd(
     console.print(f"  grasp prior: {path}")
 
 
-eval_app = typer.Typer(help="Measure priors and results.", no_args_is_help=True)
+bench_app = typer.Typer(help="The scene benchmark (ReplicaGrasp format).", no_args_is_help=True)
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.command("build")
+def bench_build_cmd(
+    out: Path = typer.Option(..., "--out", help="Output folder."),
+    seed: int = typer.Option(0, help="Random seed of placements and splits."),
+    objects: str | None = typer.Option(None, help="Comma-separated GRAB objects (default all)."),
+    receptacles: str | None = typer.Option(None, help="Comma-separated receptacles (all)."),
+    workers: int = typer.Option(2, help="Processes simulating in parallel."),
+) -> None:
+    """Drop every GRAB object on every receptacle with MuJoCo (upright and fallen), keep
+    those at rest after 5 s, and write dset_info.npz, receptacles.npz and manifest.json."""
+    from rich.progress import Progress
+
+    from flexgrasp.benchmark.build import build_benchmark
+
+    with Progress(console=console) as bar:
+        task = bar.add_task("placing objects", total=None)
+        manifest = build_benchmark(
+            out, seed, objects.split(",") if objects else None,
+            receptacles.split(",") if receptacles else None, workers,
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
+        )  # fmt: skip
+    console.print(f"{manifest['kept']} of {manifest['attempted']} placements at rest "
+                  f"({manifest['val']} val, {manifest['test']} test) in {manifest['seconds']} s; "
+                  f"object heights {manifest['height_m']['min']:.2f}-"
+                  f"{manifest['height_m']['max']:.2f} m; wrote {out}")  # fmt: skip
+
+
+eval_app = typer.Typer(help="Measure priors and results: `flexgrasp eval --bench DIR` runs a "
+                       "search method over a benchmark split.", no_args_is_help=False)  # fmt: skip
 app.add_typer(eval_app, name="eval")
+
+
+@eval_app.callback(invoke_without_command=True)
+def eval_bench_cmd(
+    ctx: typer.Context,
+    bench: Path | None = typer.Option(None, "--bench", help="ReplicaGrasp-format folder."),
+    split: str = typer.Option("val", help="val or test."),
+    limit: int | None = typer.Option(None, help="Only the first N instances of the split."),
+    method: str | None = _OPT["method"],
+    ablation: str | None = _OPT["ablation"],
+    out: Path | None = typer.Option(None, "--out", help="Output folder of this run."),
+    objects: Path | None = typer.Option(
+        None,
+        help="Folder of object meshes {name}.ply "
+        "(real ReplicaGrasp; default: myosuite's GRAB meshes).",
+    ),
+    samples: int | None = _OPT["samples"],
+    latents: int | None = _OPT["latents"],
+    iters: int | None = _OPT["iters"],
+    seed: int | None = _OPT["seed"],
+    device: str | None = _OPT["device"],
+    config: Path | None = typer.Option(None, help="YAML configuration file."),
+    set_: list[str] = typer.Option([], "--set", help="Override, e.g. --set eval.sigma=4e-6."),
+) -> None:
+    """Per-instance rows (JSON lines), the aggregate (metrics.json), tables in the paper's
+    layout (table.md, table.csv), plots against object height and the sigma sensitivity.
+    Resumable: instances already done are skipped."""
+    if ctx.invoked_subcommand is not None:
+        return
+    if bench is None or out is None:
+        console.print(ctx.get_help())
+        raise typer.Exit(0 if bench is None and out is None else 2)
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from flexgrasp.evaluate.benchmark import run_benchmark_eval, run_label
+
+    cfg = _search_config(config, set_, samples, latents, iters, seed, method, ablation, device)
+    columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[last]}"), TimeElapsedColumn()]  # fmt: skip
+    with Progress(*columns, console=console) as bar:
+        task = bar.add_task(f"{run_label(cfg)} on {split}", total=None, last="")
+
+        def progress(done, total, row):
+            last = ""
+            if row is not None:
+                m = row.get("metrics", {})
+                last = (f"{row['key']}: {row['seconds']:.0f} s, contact "
+                        f"{m.get('obj_contact_pct', 0):.2f} %, hands "
+                        f"{m.get('hand_match_mm', float('nan')):.1f} mm")  # fmt: skip
+            bar.update(task, completed=done, total=total, last=last)
+
+        metrics = run_benchmark_eval(bench, out, cfg, split, limit, objects, progress)
+    console.print_json(json.dumps({k: v for k, v in metrics.items() if k != "by_sigma_mm"}))
+    console.print(
+        f"wrote {out}/: rows.jsonl, metrics.json, table.md, table.csv, by_height.png, sigma.png"
+    )
 
 
 @eval_app.command("pose-prior")

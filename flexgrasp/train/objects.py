@@ -54,22 +54,28 @@ def object_root() -> Path:
 
 
 @functools.lru_cache(maxsize=64)
-def load_object(name: str) -> trimesh.Trimesh:
-    """The named GRAB object, metres, centred on its bounding box."""
+def load_object_raw(name: str) -> trimesh.Trimesh:
+    """The named GRAB object in its file's own frame (metres): the frame ReplicaGrasp poses."""
     path = object_root() / name / f"{name}.stl"
     if not path.is_file():
         raise FlexgraspError(f"no mesh for object '{name}' at {path}; known: {GRAB_OBJECTS}")
-    mesh = trimesh.load(path, force="mesh")
+    return trimesh.load(path, force="mesh")
+
+
+@functools.lru_cache(maxsize=64)
+def load_object(name: str) -> trimesh.Trimesh:
+    """The named GRAB object, metres, centred on its bounding box."""
+    mesh = load_object_raw(name).copy()
     mesh.apply_translation(-mesh.bounds.mean(0))
     return mesh
 
 
-def contact_pieces(name: str) -> list[trimesh.Trimesh]:
+def contact_pieces(name: str, centered: bool = True) -> list[trimesh.Trimesh]:
     """myosuite's convex decomposition of the object (contact*.stl), centred like
-    :func:`load_object`; used as collision geometry in physics."""
+    :func:`load_object` (or in the raw frame); used as collision geometry in physics."""
     root = object_root() / name
-    raw = trimesh.load(root / f"{name}.stl", force="mesh")
-    shift = -raw.bounds.mean(0)
+    raw = load_object_raw(name)
+    shift = -raw.bounds.mean(0) if centered else np.zeros(3)
     pieces = []
     for path in sorted(root.glob("contact*.stl")):
         piece = trimesh.load(path, force="mesh")

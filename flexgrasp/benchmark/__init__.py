@@ -1,0 +1,1 @@
+"""The scene benchmark: receptacles, physics placement, the ReplicaGrasp format."""

@@ -1,0 +1,133 @@
+"""`flexgrasp bench build`: the ReplicaGrasp-structured benchmark this project builds.
+
+Every GRAB object (myosuite 2.12.2) is dropped by MuJoCo on every receptacle of
+:mod:`flexgrasp.benchmark.receptacles`, upright (``up``) and in any orientation (``all``,
+fallen), in a seeded state of the receptacle's articulation; instances that do not come to
+rest on the support within 6 attempts are left out. Each instance has its own seed (from
+the build seed and its names), so the set does not depend on the order or the number of
+workers. Written in the ReplicaGrasp format plus ``manifest.json``, with a validation split
+of 500 instances ordered round-robin over the receptacles.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import zlib
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from flexgrasp.benchmark.placement import place_object
+from flexgrasp.benchmark.receptacles import all_receptacles, receptacle_by_name
+from flexgrasp.benchmark.replicagrasp import (
+    VAL_SIZE,
+    Instance,
+    write_dset_info,
+    write_receptacles,
+)
+
+ORIENTATIONS = ("up", "all")
+
+
+def _instance_seed(seed: int, obj: str, receptacle: str, orientation: str) -> np.random.Generator:
+    names = zlib.crc32(f"{obj}|{receptacle}|{orientation}".encode())
+    return np.random.default_rng(np.random.SeedSequence([seed, names]))
+
+
+def _place_one(args: tuple[int, str, str, str]) -> dict | None:
+    seed, obj, rec_name, orientation = args
+    from flexgrasp.train.objects import contact_pieces, load_object_raw
+
+    rec = receptacle_by_name()[rec_name]
+    mesh = load_object_raw(obj)
+    pieces = [np.asarray(p.vertices) for p in contact_pieces(obj, centered=False)]
+    rng = _instance_seed(seed, obj, rec_name, orientation)
+    placed = place_object(np.asarray(mesh.vertices), pieces, rec, orientation, rng)
+    if placed is None:
+        return None
+    centre = (np.asarray(mesh.vertices) @ placed.rotation.T + placed.translation).mean(0)
+    return {
+        "key": f"{obj}_{rec_name}_{orientation}_0", "object": obj, "receptacle": rec_name,
+        "orientation": orientation, "index": 0, "state": placed.state,
+        "state_label": rec.state_labels[placed.state], "translation": placed.translation.tolist(),
+        "rotation": placed.rotation.tolist(), "height": float(centre[2]),
+        "attempts": placed.attempts,
+    }  # fmt: skip
+
+
+def build_benchmark(
+    out: str | Path,
+    seed: int = 0,
+    objects: list[str] | None = None,
+    receptacles: list[str] | None = None,
+    workers: int = 2,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Build the set into ``out``; returns the manifest. objects / receptacles: subsets by
+    name (default: all 52 GRAB objects, all 29 receptacles)."""
+    from flexgrasp.train.objects import GRAB_OBJECTS
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    all_recs = all_receptacles()
+    names = [r.name for r in all_recs]
+    objects = list(objects or GRAB_OBJECTS)
+    receptacles = list(receptacles or names)
+    unknown = [o for o in objects if o not in GRAB_OBJECTS] + [r for r in receptacles
+                                                               if r not in names]  # fmt: skip
+    if unknown:
+        raise ValueError(f"unknown objects or receptacles: {unknown}")
+    jobs = [(seed, o, r, ori) for r in receptacles for o in objects for ori in ORIENTATIONS]
+    t0 = time.perf_counter()
+    rows: list[dict] = []
+    done = 0
+    if workers > 1:
+        with ProcessPoolExecutor(workers) as pool:
+            for row in pool.map(_place_one, jobs, chunksize=4):
+                done += 1
+                rows.append(row)
+                if progress:
+                    progress(done, len(jobs))
+    else:
+        for job in jobs:
+            rows.append(_place_one(job))
+            done += 1
+            if progress:
+                progress(done, len(jobs))
+    kept = [r for r in rows if r is not None]
+    # validation split: seeded shuffle, then round-robin over receptacles
+    rng = np.random.default_rng(seed)
+    by_rec: dict[str, list[dict]] = {}
+    for i in rng.permutation(len(kept)):
+        by_rec.setdefault(kept[i]["receptacle"], []).append(kept[i])
+    order: list[dict] = []
+    while any(by_rec.values()):
+        for rec in sorted(by_rec):
+            if by_rec[rec]:
+                order.append(by_rec[rec].pop())
+    for i, row in enumerate(order):
+        row["split"] = "val" if i < VAL_SIZE else "test"
+    instances = [Instance(r["key"], r["object"], r["receptacle"], r["orientation"], 0,
+                          np.array(r["translation"]), np.array(r["rotation"]), r["state"])
+                 for r in order]  # fmt: skip
+    write_dset_info(out / "dset_info.npz", instances)
+    rec_map = {r.name: r for r in all_recs if r.name in receptacles}
+    meshes = {n: [r.mesh(s) for s in range(len(r.states))] for n, r in rec_map.items()}
+    write_receptacles(out / "receptacles.npz", meshes)
+    heights = [r["height"] for r in order]
+    manifest = {
+        "format": "ReplicaGrasp (dset_info.npz, receptacles.npz) + manifest",
+        "seed": seed, "objects": objects, "receptacles": receptacles,
+        "orientations": list(ORIENTATIONS), "attempted": len(jobs), "kept": len(order),
+        "val": min(VAL_SIZE, len(order)), "test": max(len(order) - VAL_SIZE, 0),
+        "height_m": {"min": min(heights, default=0), "max": max(heights, default=0),
+                     "mean": float(np.mean(heights)) if heights else 0},
+        "seconds": round(time.perf_counter() - t0, 1),
+        "receptacle_states": {n: r.state_labels for n, r in rec_map.items()},
+        "instances": order,
+    }  # fmt: skip
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    return manifest

@@ -1,0 +1,103 @@
+"""Placing an object on a receptacle by physics: MuJoCo drops it from just above the
+support, simulates 5 s, and keeps the pose only if the object is then at rest on that
+support (not fallen off, not tipped onto another surface)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from flexgrasp.benchmark.receptacles import Receptacle
+from flexgrasp.evaluate.hold import _mesh_xml
+
+REST_SECONDS = 5.0
+
+
+@dataclass
+class Placement:
+    """world = v @ rotation.T + translation for the object's own (raw file) vertices v."""
+
+    translation: np.ndarray  # (3,)
+    rotation: np.ndarray  # (3, 3)
+    state: int
+    attempts: int
+
+
+def simulate_drop(
+    pieces: list[np.ndarray],
+    receptacle: Receptacle,
+    state: int,
+    rotation: np.ndarray,
+    translation: np.ndarray,
+    seconds: float = REST_SECONDS,
+    density: float = 500.0,
+    friction: float = 0.9,
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Simulate; returns the final (rotation, translation) and the final linear (m/s) and
+    angular (rad/s) speeds. pieces: convex pieces of the object, raw object frame."""
+    import mujoco
+
+    assets = [_mesh_xml(f"o{k}", p) for k, p in enumerate(pieces)]
+    geoms = [f'<geom type="mesh" mesh="o{k}" density="{density}" friction="{friction} 0.01 '
+             '0.001"/>' for k in range(len(pieces))]  # fmt: skip
+    boxes = []
+    for b in receptacle.states[state]:
+        half = " ".join(f"{s / 2:.5f}" for s in b.size)
+        pos = " ".join(f"{c:.5f}" for c in b.center)
+        boxes.append(f'<geom type="box" size="{half}" pos="{pos}" euler="0 0 {b.yaw:.6f}" '
+                     f'friction="{friction} 0.01 0.001"/>')  # fmt: skip
+    q = Rotation.from_matrix(rotation).as_quat()  # x, y, z, w
+    quat = f"{q[3]:.8f} {q[0]:.8f} {q[1]:.8f} {q[2]:.8f}"
+    pos = " ".join(f"{c:.6f}" for c in translation)
+    xml = f"""<mujoco><option timestep="0.002" cone="elliptic" noslip_iterations="2"/>
+<asset>{"".join(assets)}</asset>
+<worldbody><geom type="plane" size="10 10 0.1"/>{"".join(boxes)}
+<body name="object" pos="{pos}" quat="{quat}"><freejoint/>{"".join(geoms)}</body>
+</worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_step(model, data, nstep=int(seconds / model.opt.timestep))
+    body = model.body("object").id
+    R = data.xmat[body].reshape(3, 3).copy()
+    t = data.xpos[body].copy()
+    return R, t, float(np.linalg.norm(data.qvel[:3])), float(np.linalg.norm(data.qvel[3:]))
+
+
+def place_object(
+    vertices: np.ndarray,
+    pieces: list[np.ndarray],
+    receptacle: Receptacle,
+    orientation: str,
+    rng: np.random.Generator,
+    attempts: int = 6,
+) -> Placement | None:
+    """Drop the object (raw vertices (V, 3)) on the receptacle: ``orientation`` "up" (upright,
+    random yaw) or "all" (any rotation). None if no attempt ends at rest on the support."""
+    if orientation not in ("up", "all"):
+        raise ValueError(f"orientation must be 'up' or 'all', got '{orientation}'")
+    state = int(rng.integers(len(receptacle.states)))
+    sup = receptacle.supports[state]
+    for attempt in range(1, attempts + 1):
+        if orientation == "up":
+            R0 = Rotation.from_euler("z", rng.uniform(0, 2 * np.pi)).as_matrix()
+        else:
+            R0 = Rotation.random(random_state=rng).as_matrix()
+        v = vertices @ R0.T
+        lo, hi = v.min(0), v.max(0)
+        if hi[2] - lo[2] > sup.clearance - 0.01:
+            continue  # does not fit under whatever is above the support
+        half = (hi[:2] - lo[:2]) / 2
+        room = np.maximum(np.asarray(sup.size) / 2 - half, 0.0)
+        xy = np.asarray(sup.center) + rng.uniform(-1, 1, 2) * room
+        t0 = np.array([*(xy - (lo[:2] + hi[:2]) / 2), sup.height + 0.005 - lo[2]])
+        R, t, speed, spin = simulate_drop(pieces, receptacle, state, R0, t0)
+        w = vertices @ R.T + t
+        low = w[:, 2].min()
+        c = (w.min(0) + w.max(0)) / 2
+        inside = np.all(np.abs(c[:2] - np.asarray(sup.center)) <= np.asarray(sup.size) / 2 + 0.03)
+        if (speed < 0.01 and spin < 0.1 and abs(low - sup.height) < 0.015 and inside
+                and np.isfinite(t).all()):  # fmt: skip
+            return Placement(t, R, state, attempt)
+    return None

@@ -1,0 +1,282 @@
+"""`flexgrasp eval --bench DIR`: a search method over the instances of a ReplicaGrasp-format
+benchmark, with the paper's metrics, tables, plots and the sigma sensitivity.
+
+Output folder (one per run; runs of several methods/ablations can share a parent folder,
+whose tables list them all): ``rows/<key>.json`` (one per instance, written atomically; a
+rerun skips the instances already there), ``rows/<key>.npz`` (a fixed random subset of
+1,000 body vertices of each kept sample, for Div_all), ``rows.jsonl``, ``metrics.json``,
+``table.md`` / ``table.csv``, ``by_height.png`` and ``sigma.png``.
+
+Aggregation: object contact, obstacle penetration, ground distance and the hand residual are
+means over all kept samples of all instances; object penetration over the samples with
+non-zero contact (the paper's rule); Div_samp the mean over instances of their sample
+diversity; Div_all the mean pairwise distance between all samples of all instances (on the
+vertex subset: an unbiased estimate of the all-vertex mean). ``infeasible`` counts the
+instances marked infeasible; those rejected before any search have no samples and are not
+in the means, those whose hands stayed apart are (their samples exist).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from flexgrasp.config import Config
+from flexgrasp.evaluate.metrics import aggregate, object_contact_penetration, obstacle_penetration
+
+SIGMAS_MM = (0.5, 1.0, 2.0, 5.0)
+DIV_VERTICES = 1000
+#: the paper's ReplicaGrasp rows (Table 1, Table 3 ablations, supplement search methods)
+PAPER_FLEX = {"obj_contact_pct": 2.20, "obj_penet_pct": 2.49, "obst_penet_pct": 0.53,
+              "div_samp_cm": 10.37, "div_all_cm": 69.78, "ground_cm": 0.00}  # fmt: skip
+COLUMNS = [
+    ("obj_contact_pct", "Obj Cont (%) ↑"), ("obj_penet_pct", "Obj Penet (%) ↓"),
+    ("obst_penet_pct", "Obst Penet (%) ↓"), ("div_samp_cm", "Div_samp (cm) ↑"),
+    ("div_all_cm", "Div_all (cm) ↑"), ("ground_cm", "Ground (cm) ↓"),
+    ("hand_match_mm", "Hands (mm) ↓"), ("seconds_per_instance", "s / instance"),
+    ("instances", "instances"),
+]  # fmt: skip
+
+
+def run_label(cfg: Config) -> str:
+    s = cfg.search
+    return s.method if s.ablation == "none" else f"{s.method}-{s.ablation}"
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def evaluate_instance(
+    bench, key: str, cfg: Config, models, div_ids: np.ndarray
+) -> tuple[dict, np.ndarray]:
+    """One instance: search, metrics (also at every sigma of SIGMAS_MM), and the Div_all
+    vertex subset (K, DIV_VERTICES, 3)."""
+    from flexgrasp.search import grasp
+
+    inst = bench.instances[key]
+    scene = bench.scene(key)
+    t = time.perf_counter()
+    result = grasp(scene, cfg, models=models)
+    seconds = time.perf_counter() - t
+    row = {"key": key, "object": inst.object, "receptacle": inst.receptacle,
+           "orientation": inst.orientation, "state": inst.state,
+           "height": float(scene.object_center[2]), "feasible": result.feasible,
+           "reason": result.reason, "samples": len(result), "seconds": round(seconds, 2),
+           "interrupted": result.interrupted}  # fmt: skip
+    if len(result) == 0:
+        return row, np.zeros((0, len(div_ids), 3), np.float16)
+    row["metrics"] = {k: v for k, v in result.metrics.items() if k != "seconds_per_instance"}
+    row["sample_metrics"] = result.sample_metrics
+    obj_v = np.asarray(scene.object_mesh.vertices)
+    from flexgrasp.geometry.sdf import ExactSDF
+
+    exact = ExactSDF(scene.obstacles, margin_m=0.0) if scene.obstacles else None
+    by_sigma = {}
+    for mm in SIGMAS_MM:
+        sigma = (mm / 1000) ** 2
+        samples = []
+        for v in result.vertices:
+            c, p = object_contact_penetration(obj_v, v, result.faces, sigma)
+            samples.append({"obj_contact_pct": c, "obj_penet_pct": p,
+                            "obst_penet_pct": obstacle_penetration(v, exact, sigma)})  # fmt: skip
+        by_sigma[str(mm)] = aggregate(samples)
+    row["by_sigma_mm"] = by_sigma
+    return row, result.vertices[:, div_ids].astype(np.float16)
+
+
+def run_benchmark_eval(
+    bench_dir: str | Path,
+    out: str | Path,
+    cfg: Config,
+    split: str = "val",
+    limit: int | None = None,
+    objects_dir: str | Path | None = None,
+    progress: Callable[[int, int, dict | None], None] | None = None,
+) -> dict:
+    """Evaluate ``cfg``'s search method on a split; resumable. Returns the aggregate."""
+    from flexgrasp.benchmark.replicagrasp import ReplicaGraspSet
+    from flexgrasp.search import Models
+
+    bench = ReplicaGraspSet(bench_dir, objects_dir)
+    keys = bench.keys(split)[: limit or None]
+    out = Path(out)
+    rows_dir = out / "rows"
+    rows_dir.mkdir(parents=True, exist_ok=True)
+    models = None
+    rng = np.random.default_rng(0)
+    div_ids = None
+    for i, key in enumerate(keys):
+        path = rows_dir / f"{key}.json"
+        if path.is_file():
+            if progress:
+                progress(i + 1, len(keys), None)
+            continue
+        if models is None:
+            models = Models.load(cfg)
+            div_ids = np.sort(rng.choice(models.body.num_vertices, DIV_VERTICES, replace=False))
+        row, sub = evaluate_instance(bench, key, cfg, models, div_ids)
+        tmp = rows_dir / f".{key}.tmp.npz"
+        np.savez_compressed(tmp, vertices=sub)
+        os.replace(tmp, rows_dir / f"{key}.npz")
+        _write_atomic(path, json.dumps(row))
+        if progress:
+            progress(i + 1, len(keys), row)
+    rows = [json.loads((rows_dir / f"{k}.json").read_text()) for k in keys]
+    subsets = [np.load(rows_dir / f"{k}.npz")["vertices"].astype(np.float32) for k in keys]
+    (out / "rows.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    metrics = aggregate_rows(rows, subsets)
+    metrics.update(method=cfg.search.method, ablation=cfg.search.ablation, split=split,
+                   bench=str(bench_dir), label=run_label(cfg))  # fmt: skip
+    _write_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
+    write_tables(out.parent, out)
+    plot_by_height(rows, out / "by_height.png")
+    plot_sigma(rows, out / "sigma.png")
+    return metrics
+
+
+def div_all_cm(subsets: list[np.ndarray], max_pairs: int = 200_000, seed: int = 0) -> float:
+    """Mean pairwise vertex-to-vertex distance (cm) between all samples of all instances
+    (a seeded subset of pairs when there are more than ``max_pairs``)."""
+    allv = np.concatenate([s for s in subsets if len(s)], 0) if subsets else np.zeros((0,))
+    n = len(allv)
+    if n < 2:
+        return 0.0
+    i, j = np.triu_indices(n, 1)
+    if len(i) > max_pairs:
+        pick = np.random.default_rng(seed).choice(len(i), max_pairs, replace=False)
+        i, j = i[pick], j[pick]
+    total = 0.0
+    for a in range(0, len(i), 2000):
+        d = np.linalg.norm(allv[i[a : a + 2000]] - allv[j[a : a + 2000]], axis=-1)
+        total += float(d.mean(1).sum())
+    return 100 * total / len(i)
+
+
+def aggregate_rows(rows: list[dict], subsets: list[np.ndarray]) -> dict:
+    done = [r for r in rows if r.get("samples", 0) > 0]
+    samples = [s for r in done for s in r["sample_metrics"]]
+    agg = aggregate(samples) if samples else {}
+    keys = ("obj_contact_pct", "obj_penet_pct", "obst_penet_pct", "ground_cm", "hand_match_mm")
+    out = {k: agg.get(k, math.nan) for k in keys}
+    out["div_samp_cm"] = (
+        float(np.mean([r["metrics"]["div_samp_cm"] for r in done])) if done else math.nan
+    )
+    out["div_all_cm"] = div_all_cm(subsets)
+    out["seconds_per_instance"] = float(np.mean([r["seconds"] for r in done])) if done else math.nan
+    out["instances"] = len(done)
+    out["infeasible"] = sum(1 for r in rows if not r.get("feasible", False))
+    out["infeasible_reasons"] = sorted({r["reason"].split(" (")[0].split(":")[0]
+                                        for r in rows if r.get("reason")})  # fmt: skip
+    out["receptacles"] = len({r["receptacle"] for r in done})
+    sig = {}
+    for mm in SIGMAS_MM:
+        vals = [r["by_sigma_mm"][str(mm)] for r in done if "by_sigma_mm" in r]
+        if vals:
+            sig[str(mm)] = {k: float(np.mean([v[k] for v in vals])) for k in vals[0]}
+    out["by_sigma_mm"] = sig
+    return out
+
+
+def _fmt(v) -> str:
+    if isinstance(v, int):
+        return str(v)
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    return f"{v:.2f}"
+
+
+def write_tables(parent: Path, out: Path) -> None:
+    """table.md / table.csv in ``out`` over every run found beside it (``parent/*/metrics.json``),
+    grouped like the paper: main (FLEX vs the paper's FLEX), ablations, search methods."""
+    runs = {}
+    for p in sorted(Path(parent).glob("*/metrics.json")) + [out / "metrics.json"]:
+        if p.is_file():
+            m = json.loads(p.read_text())
+            if "label" in m and "bench" in m:  # runs of this command only
+                runs[m["label"]] = m
+    header = "| method | " + " | ".join(c for _, c in COLUMNS) + " |"
+    sep = "|---" * (len(COLUMNS) + 1) + "|"
+
+    def line(name, m):
+        return f"| {name} | " + " | ".join(_fmt(m.get(k)) for k, _ in COLUMNS) + " |"
+
+    md = ["## Main (ReplicaGrasp layout)", "", header, sep,
+          line("FLEX, paper (ReplicaGrasp, SMPL-X + VPoser + GrabNet)", PAPER_FLEX)]  # fmt: skip
+    md += [line(f"{k} (this benchmark)", m) for k, m in runs.items() if m.get("ablation") == "none"
+           and m.get("method") == "flex"]  # fmt: skip
+    abl = [(k, m) for k, m in runs.items() if m.get("ablation", "none") != "none"]
+    if abl:
+        md += ["", "## Ablations", "", header, sep]
+        md += [line(k, m) for k, m in runs.items() if k == "flex"] + [line(k, m) for k, m in abl]
+    meth = [(k, m) for k, m in runs.items() if m.get("ablation") == "none"]
+    if len(meth) > 1:
+        md += ["", "## Search methods", "", header, sep] + [line(k, m) for k, m in meth]
+    _write_atomic(out / "table.md", "\n".join(md) + "\n")
+    csv = ["method," + ",".join(k for k, _ in COLUMNS)]
+    csv.append("flex-paper," + ",".join(_fmt(PAPER_FLEX.get(k)) for k, _ in COLUMNS))
+    csv += [f"{k}," + ",".join(_fmt(m.get(c)) for c, _ in COLUMNS) for k, m in runs.items()]
+    _write_atomic(out / "table.csv", "\n".join(csv) + "\n")
+
+
+def plot_by_height(rows: list[dict], path: Path) -> None:
+    """Object contact, ground distance and sample diversity against object height."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    done = [r for r in rows if r.get("samples", 0) > 0]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), dpi=100)
+    if done:
+        h = np.array([r["height"] for r in done])
+        edges = np.linspace(0.0, max(2.2, h.max() + 1e-6), 9)
+        mids = (edges[1:] + edges[:-1]) / 2
+        for ax, key, label in zip(axes, ("obj_contact_pct", "ground_cm", "div_samp_cm"),
+                                  ("object contact (%)", "ground distance (cm)",
+                                   "Div_samp (cm)"), strict=True):  # fmt: skip
+            vals = np.array([r["metrics"][key] for r in done])
+            ax.scatter(h, vals, s=10, alpha=0.5)
+            means = [vals[(h >= a) & (h < b)].mean() if ((h >= a) & (h < b)).any() else np.nan
+                     for a, b in zip(edges[:-1], edges[1:], strict=True)]  # fmt: skip
+            ax.plot(mids, means, "o-", color="C1", label="mean per height bin")
+            ax.set_xlabel("object height (m)")
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_sigma(rows: list[dict], path: Path) -> None:
+    """Object contact, object penetration and obstacle penetration against sigma."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    done = [r for r in rows if "by_sigma_mm" in r]
+    fig, ax = plt.subplots(figsize=(5, 3.4), dpi=100)
+    curves = (("obj_contact_pct", "object contact"), ("obj_penet_pct", "object penetration"),
+              ("obst_penet_pct", "obstacle penetration"))  # fmt: skip
+    for key, label in curves:
+        ys = [np.mean([r["by_sigma_mm"][str(mm)][key] for r in done]) if done else np.nan
+              for mm in SIGMAS_MM]  # fmt: skip
+        ax.plot(SIGMAS_MM, ys, "o-", label=label)
+    ax.set_xscale("log")
+    ax.set_xlabel("sigma as a distance (mm); the paper's 1e-6 m^2 = 1 mm")
+    ax.set_ylabel("%")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
