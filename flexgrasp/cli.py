@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import typer
@@ -143,6 +144,44 @@ def demo(
     cfg = _search_config(config, set_, samples, latents, iters, seed, method, ablation, device)
     console.print(f"scene: {DEMO_SCENE}")
     raise typer.Exit(_run_grasp(DEMO_SCENE, out, cfg))
+
+
+@app.command()
+def view(
+    folder: Path = typer.Argument(..., help="A result folder of flexgrasp grasp / demo."),
+    port: int = typer.Option(8080, help="Port on localhost."),
+    export_html: Path | None = typer.Option(
+        None, "--export-html", help="Write a one-file HTML viewer and exit."
+    ),
+) -> None:
+    """Interactive 3D viewer in the browser (localhost only): the scene, the object and the
+    samples in distinct colours; toggle samples, see each one's losses and metrics; drag to
+    rotate, scroll to zoom, click to centre. Ctrl-C stops it."""
+    from flexgrasp.viz.viewer import export_html as write_html
+    from flexgrasp.viz.viewer import start_viewer
+
+    if export_html is not None:
+        console.print(f"wrote {write_html(folder, export_html)} (opens without a server)")
+        return
+    server = start_viewer(folder, port=port)
+    console.print(f"viewer at http://127.0.0.1:{server.get_port()} (Ctrl-C to stop)")
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        server.stop()
+
+
+@app.command("export")
+def export_cmd(
+    folder: Path = typer.Argument(..., help="A result folder of flexgrasp grasp / demo."),
+    format_: str = typer.Option("glb", "--format", help="glb, ply or obj."),
+    out: Path | None = typer.Option(None, "--out", help="Output file (default: in FOLDER)."),
+) -> None:
+    """The scene, object and samples as one file for Blender and game engines."""
+    from flexgrasp.viz.viewer import export_meshes
+
+    console.print(f"wrote {export_meshes(folder, format_, out)}")
 
 
 @app.command()

@@ -55,11 +55,9 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def evaluate_instance(
-    bench, key: str, cfg: Config, models, div_ids: np.ndarray
-) -> tuple[dict, np.ndarray]:
-    """One instance: search, metrics (also at every sigma of SIGMAS_MM), and the Div_all
-    vertex subset (K, DIV_VERTICES, 3)."""
+def evaluate_instance(bench, key: str, cfg: Config, models, div_ids: np.ndarray):
+    """One instance: search, metrics (also at every sigma of SIGMAS_MM); returns the row,
+    the Div_all vertex subset (K, DIV_VERTICES, 3) and the best sample's vertices (V, 3)."""
     from flexgrasp.search import grasp
 
     inst = bench.instances[key]
@@ -73,7 +71,7 @@ def evaluate_instance(
            "reason": result.reason, "samples": len(result), "seconds": round(seconds, 2),
            "interrupted": result.interrupted}  # fmt: skip
     if len(result) == 0:
-        return row, np.zeros((0, len(div_ids), 3), np.float16)
+        return row, np.zeros((0, len(div_ids), 3), np.float16), None
     row["metrics"] = {k: v for k, v in result.metrics.items() if k != "seconds_per_instance"}
     row["sample_metrics"] = result.sample_metrics
     obj_v = np.asarray(scene.object_mesh.vertices)
@@ -90,7 +88,7 @@ def evaluate_instance(
                             "obst_penet_pct": obstacle_penetration(v, exact, sigma)})  # fmt: skip
         by_sigma[str(mm)] = aggregate(samples)
     row["by_sigma_mm"] = by_sigma
-    return row, result.vertices[:, div_ids].astype(np.float16)
+    return row, result.vertices[:, div_ids].astype(np.float16), result.vertices[0]
 
 
 def run_benchmark_eval(
@@ -123,9 +121,10 @@ def run_benchmark_eval(
         if models is None:
             models = Models.load(cfg)
             div_ids = np.sort(rng.choice(models.body.num_vertices, DIV_VERTICES, replace=False))
-        row, sub = evaluate_instance(bench, key, cfg, models, div_ids)
+        row, sub, best = evaluate_instance(bench, key, cfg, models, div_ids)
         tmp = rows_dir / f".{key}.tmp.npz"
-        np.savez_compressed(tmp, vertices=sub)
+        extra = {} if best is None else {"best": best.astype(np.float16)}
+        np.savez_compressed(tmp, vertices=sub, **extra)
         os.replace(tmp, rows_dir / f"{key}.npz")
         _write_atomic(path, json.dumps(row))
         if progress:
@@ -140,7 +139,39 @@ def run_benchmark_eval(
     write_tables(out.parent, out)
     plot_by_height(rows, out / "by_height.png")
     plot_sigma(rows, out / "sigma.png")
+    if keys:
+        if models is None:
+            from flexgrasp.models import load_body_model
+
+            faces = load_body_model(cfg.models).faces
+        else:
+            faces = models.body.faces
+        instance_sheet(bench, keys, rows_dir, faces, out / "contact_sheet.png")
     return metrics
+
+
+def instance_sheet(bench, keys: list[str], rows_dir: Path, faces: np.ndarray, path: Path,
+                   max_tiles: int = 64) -> Path | None:  # fmt: skip
+    """One tile per instance: the receptacle (see-through), the object (orange) and the best
+    human; titled with the key and the hand residual."""
+    from flexgrasp.viz.preview import scene_items
+    from flexgrasp.viz.render import MeshItem, contact_sheet
+
+    tiles, titles = [], []
+    for key in keys[:max_tiles]:
+        with np.load(rows_dir / f"{key}.npz") as data:
+            best = data["best"].astype(np.float32) if "best" in data.files else None
+        items = scene_items(bench.scene(key), obstacle_alpha=0.3)
+        if best is not None:
+            items.append(MeshItem(best, faces, (0.3, 0.55, 0.85)))
+        row = json.loads((rows_dir / f"{key}.json").read_text())
+        hm = row.get("metrics", {}).get("hand_match_mm")
+        tiles.append(items)
+        titles.append(f"{key[:34]}\n{'-' if hm is None else f'{hm:.0f} mm'}")
+    if not tiles:
+        return None
+    return contact_sheet(tiles, path, columns=8, titles=titles, tile_px=220,
+                         azimuth_deg=-40, elevation_deg=20)  # fmt: skip
 
 
 def div_all_cm(subsets: list[np.ndarray], max_pairs: int = 200_000, seed: int = 0) -> float:

@@ -4,7 +4,8 @@ and the output folder they are written to::
     DIR/result.npz     per sample (K first): body_pose, global_orient, transl,
                        right_hand_pose, vertices, hand_vertices, grasp_orient, grasp_transl,
                        alpha, pose_latent, grasp_latent, loss_<term>, loss_total; faces,
-                       hand_faces, object_vertices, object_faces
+                       hand_faces, object_vertices, object_faces, obstacle_vertices,
+                       obstacle_faces (all obstacles as one mesh, when there are any)
     DIR/result.json    feasibility, per-sample losses and metrics, the aggregate metrics,
                        timings, seed, configuration, versions
     DIR/sample_NN.ply  each human (NN = rank, 00 is the best)
@@ -100,6 +101,10 @@ class Result:
         arrays.update(faces=self.faces, hand_faces=self.hand_faces,
                       object_vertices=np.asarray(obj.vertices, dtype=np.float32),
                       object_faces=np.asarray(obj.faces))  # fmt: skip
+        obstacles = self.scene.obstacle_mesh()
+        if obstacles is not None:
+            arrays.update(obstacle_vertices=np.asarray(obstacles.vertices, dtype=np.float32),
+                          obstacle_faces=np.asarray(obstacles.faces))  # fmt: skip
         written.append(_atomic(out / "result.npz", lambda p: np.savez_compressed(p, **arrays)))
         for k in range(len(self)):
             mesh = trimesh.Trimesh(self.vertices[k], self.faces, process=False)

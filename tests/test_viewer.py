@@ -1,0 +1,133 @@
+"""The viewer in headless Chromium, the static HTML export, mesh exports and the offscreen
+renders."""
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from flexgrasp.scene import scene_from_dict
+from flexgrasp.search.result import Result
+from flexgrasp.viz.render import MeshItem, contact_sheet, distinct_colors
+
+from .headless_browser import CHROMIUM, headless_page
+
+needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed")
+
+
+@pytest.fixture(scope="module")
+def result_dir(anny_body, tmp_path_factory):
+    """A result folder of three A-pose bodies beside a shelf with a box on it."""
+    with torch.no_grad():
+        v = anny_body(torch.zeros(1, anny_body.num_body_joints, 3)).vertices[0].numpy()
+    v = v - [0, 0, v[:, 2].min()]
+    samples = np.stack([v + [dx, -0.6, 0] for dx in (-0.6, 0.0, 0.6)]).astype(np.float32)
+    scene = scene_from_dict({
+        "object": {"box": [0.06, 0.06, 0.1], "position": [0, 0, 0.96]},
+        "obstacles": [{"box": [1.0, 0.4, 0.02], "position": [0, 0, 0.9]}],
+    })  # fmt: skip
+    rows = [{"obj_contact_pct": 1.0 + k, "obj_penet_pct": 0.5, "obst_penet_pct": 0.0,
+             "ground_cm": 0.0, "hand_match_mm": 2.0 + k, "feasible": True}
+            for k in range(3)]  # fmt: skip
+    result = Result(scene=scene, faces=anny_body.faces, hand_faces=np.zeros((0, 3), np.int64),
+                    arrays={"vertices": samples, "transl": samples[:, 0]},
+                    losses={"total": np.array([0.1, 0.2, 0.3]), "hand_match": np.zeros(3)},
+                    sample_metrics=rows, metrics={})  # fmt: skip
+    out = tmp_path_factory.mktemp("result")
+    result.save(out)
+    return out
+
+
+def _colourful_share(img: np.ndarray, rgb) -> float:
+    """Share of saturated pixels with the hue of ``rgb`` (lighting changes brightness and
+    saturation, not the hue)."""
+    from matplotlib.colors import rgb_to_hsv
+
+    hsv = rgb_to_hsv(np.clip(img.reshape(-1, 3), 0, 1))
+    hue = rgb_to_hsv(np.asarray(rgb, np.float64))[0]
+    dh = np.abs(hsv[:, 0] - hue)
+    dh = np.minimum(dh, 1 - dh)
+    return float(np.mean((dh < 0.04) & (hsv[:, 1] > 0.2) & (hsv[:, 2] > 0.2)))
+
+
+def _read_png(path):
+    import matplotlib.image as mpimg
+
+    return mpimg.imread(path)[..., :3]
+
+
+def test_exports(result_dir, tmp_path):
+    from flexgrasp.viz.viewer import export_meshes
+
+    glb = trimesh.load(export_meshes(result_dir, "glb", tmp_path / "s.glb"))
+    assert {"obstacles", "object", "sample_00", "sample_02"} <= set(glb.geometry)
+    assert len(glb.geometry["sample_01"].vertices) == 13718
+    ply = trimesh.load(export_meshes(result_dir, "ply", tmp_path / "s.ply"))
+    assert len(ply.vertices) >= 3 * 13718 and ply.visual.vertex_colors.shape[1] == 4
+    text = export_meshes(result_dir, "obj", tmp_path / "s.obj").read_text()
+    names = [ln.split()[1] for ln in text.splitlines() if ln.startswith(("o ", "g "))]
+    assert {"object", "obstacles", "sample_00", "sample_02"} <= set(names)
+    with pytest.raises(ValueError, match="glb, ply or obj"):
+        export_meshes(result_dir, "fbx")
+
+
+@needs_chromium
+def test_static_html_export_renders_without_a_server(result_dir, tmp_path):
+    from flexgrasp.viz.viewer import export_html
+
+    html = export_html(result_dir, tmp_path / "view.html")
+    assert "__VISER_EMBED_DATA__" in html.read_text()[:2_000_000]
+    with headless_page(html.as_uri(), settle_s=10) as page:
+        assert page.evaluate("document.querySelectorAll('canvas').length") >= 1
+        page.screenshot(str(tmp_path / "static.png"))
+    img = _read_png(tmp_path / "static.png")
+    for rgb in distinct_colors(3):
+        assert _colourful_share(img, rgb) > 0.002  # each sample's colour is on screen
+
+
+@needs_chromium
+def test_live_viewer_serves_the_meshes_to_a_browser(result_dir, tmp_path):
+    from flexgrasp.viz.viewer import start_viewer
+
+    server = start_viewer(result_dir, port=_free_port())
+    try:
+        with headless_page(f"http://127.0.0.1:{server.get_port()}", settle_s=12) as page:
+            assert len(server.get_clients()) == 1  # the page connected and got the scene
+            page.screenshot(str(tmp_path / "live.png"))
+    finally:
+        server.stop()
+    img = _read_png(tmp_path / "live.png")
+    assert img.std() > 0.02  # not blank
+    for rgb in distinct_colors(3):
+        assert _colourful_share(img, rgb) > 0.002
+
+
+def _free_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_render_shows_the_human_where_expected(anny_body, tmp_path):
+    with torch.no_grad():
+        v = anny_body(torch.zeros(1, anny_body.num_body_joints, 3)).vertices[0].numpy()
+    v = v - [0, 0, v[:, 2].min()]
+    tile = [MeshItem(v, anny_body.faces, (0.2, 0.4, 0.9))]
+    path = contact_sheet([tile], tmp_path / "h.png", columns=1, tile_px=300, azimuth_deg=0,
+                         elevation_deg=0, floor=False)  # fmt: skip
+    img = _read_png(path)
+    h, w, _ = img.shape
+    body = (img.max(-1) - img.min(-1)) > 0.2  # bluish body pixels on white
+    # the body fills the middle column, top to bottom, and leaves the corners white
+    assert body[int(0.2 * h) : int(0.8 * h), int(0.45 * w) : int(0.55 * w)].mean() > 0.6
+    for corner in (body[:20, :20], body[:20, -20:], body[-20:, :20], body[-20:, -20:]):
+        assert not corner.any()
+
+
+def test_preview_shows_samples_and_object(result_dir):
+    img = _read_png(result_dir / "preview.png")
+    for rgb in distinct_colors(3)[:2]:
+        assert _colourful_share(img, rgb) > 0.001
+    assert _colourful_share(img, (0.95, 0.45, 0.1)) > 0.0002  # the object (orange)
