@@ -79,6 +79,9 @@ class GeometryConfig:
     sdf_voxel_m: float = 0.01  # voxel of the optimizer's signed-distance grid
     sdf_padding_m: float = 0.10  # grid extends this far beyond the obstacles
     sdf_max_voxels: int = 24_000_000  # the voxel grows (with a warning) past this count
+    # the search reads exact distances where the grid is within this of the surface (0: the
+    # grid alone); the metrics are always exact
+    sdf_refine_m: float = 0.0025
 
 
 SEARCH_METHODS = ("flex", "ranking", "cmaes")

@@ -122,6 +122,7 @@ class GraspProblem:
                     self.obstacle_exact, voxel_m=g.sdf_voxel_m, padding_m=g.sdf_padding_m,
                     bounds=bounds, max_voxels=g.sdf_max_voxels,
                 ).to(self.device)  # fmt: skip
+                self.obstacle_grid.refine_m = g.sdf_refine_m
         self._vertex_subsets(s.hand_match_vertices, s.wrist_weight)
 
     def _vertex_subsets(self, hand_count: int, wrist_weight: float) -> None:

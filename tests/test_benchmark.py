@@ -1,0 +1,171 @@
+"""The benchmark: receptacles, physics placement, the ReplicaGrasp format, the paper's
+metrics on analytic cases, and the resumable evaluation."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from flexgrasp.benchmark.build import build_benchmark
+from flexgrasp.benchmark.receptacles import all_receptacles
+from flexgrasp.benchmark.replicagrasp import (
+    BenchmarkError,
+    Instance,
+    ReplicaGraspSet,
+    parse_key,
+    write_dset_info,
+    write_receptacles,
+)
+from flexgrasp.evaluate.metrics import (
+    ground_distance_cm,
+    object_contact_penetration,
+    obstacle_penetration,
+    pairwise_diversity_cm,
+    sigma_to_metres,
+)
+from flexgrasp.geometry.sdf import ExactSDF
+
+SMALL_BUILD = {"objects": ["cubesmall", "mug"], "receptacles": ["table", "counter_drawer_top_left",
+                                                                "fridge_middle"]}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def small_set(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    manifest = build_benchmark(out, seed=0, workers=1, **SMALL_BUILD)
+    return out, manifest
+
+
+def test_receptacles_cover_replicacad_kinds_and_are_watertight():
+    recs = all_receptacles()
+    names = {r.name for r in recs}
+    assert len(recs) >= 24
+    for required in ("fridge_top", "fridge_middle", "fridge_bottom", "kitchen_sink", "table",
+                     "tv_stand", "sofa", "chair", "wall_cabinet"):  # fmt: skip
+        assert required in names
+    for row in ("top", "middle", "bottom"):
+        for side in ("left", "right"):
+            assert f"counter_drawer_{row}_{side}" in names and f"cupboard_{row}_{side}" in names
+    for r in recs:
+        assert len(r.states) == len(r.supports) == len(r.state_labels)
+        for s, sup in enumerate(r.supports):
+            m = r.mesh(s)
+            assert m.is_watertight, r.name
+            # the support lies within the furniture's footprint, at a household height
+            lo, hi = m.bounds
+            assert lo[0] <= sup.center[0] <= hi[0] and lo[1] <= sup.center[1] <= hi[1]
+            assert 0.05 <= sup.height <= 2.0
+    assert len(next(r for r in recs if r.name == "fridge_top").states) == 3  # door angles
+    assert len(next(r for r in recs if r.name == "counter_drawer_top_left").states) == 3
+
+
+def test_placed_objects_rest_on_their_support(small_set):
+    out, manifest = small_set
+    assert manifest["kept"] >= 0.8 * manifest["attempted"]
+    bench = ReplicaGraspSet(out)
+    recs = {r.name: r for r in all_receptacles()}
+    for key in bench.keys():
+        inst = bench.instances[key]
+        scene = bench.scene(key)
+        sup = recs[inst.receptacle].supports[inst.state]
+        assert abs(scene.object_mesh.vertices[:, 2].min() - sup.height) < 0.015, key
+        # at rest on the surface, not inside the furniture
+        sd = ExactSDF(scene.obstacles, margin_m=0.0).query(scene.object_mesh.vertices)[0]
+        assert (sd < -0.005).mean() < 0.02, key
+        R = inst.rotation
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-6)
+        if inst.orientation == "up":  # upright: only turned about z (it may settle a little)
+            assert R[2, 2] > 0.95, key
+
+
+def test_build_is_deterministic_for_a_seed(small_set, tmp_path):
+    out, manifest = small_set
+    again = build_benchmark(tmp_path / "a", seed=0, workers=2, **SMALL_BUILD)
+    strip = lambda m: [{k: v for k, v in r.items() if k != "attempts"} for r in m["instances"]]  # noqa: E731
+    assert strip(again) == strip(manifest)
+    other = build_benchmark(tmp_path / "b", seed=1, workers=1, **SMALL_BUILD)
+    assert strip(other) != strip(manifest)
+
+
+def test_reader_on_real_format_files_without_manifest(tmp_path):
+    key = "mug_receptacle_aabb_Tbl2_Top1_frl_apartment_table_02_up_3"
+    assert parse_key(key) == ("mug", "receptacle_aabb_Tbl2_Top1_frl_apartment_table_02", "up", 3)
+    with pytest.raises(BenchmarkError):
+        parse_key("mug_up")
+    R = trimesh.transformations.rotation_matrix(0.5, [0, 0, 1])[:3, :3]
+    insts = [Instance(key, "mug", "receptacle_aabb_Tbl2_Top1_frl_apartment_table_02", "up", 3,
+                      np.array([0.1, 0.2, 0.8]), R, 1)]  # fmt: skip
+    write_dset_info(tmp_path / "dset_info.npz", insts)
+    box = trimesh.creation.box(extents=[1, 1, 0.05])
+    write_receptacles(tmp_path / "receptacles.npz",
+                      {"receptacle_aabb_Tbl2_Top1_frl_apartment_table_02": [box, box]})  # fmt: skip
+    bench = ReplicaGraspSet(tmp_path)
+    assert bench.keys() == [key] and bench.keys("val") == [key]  # < 500: all in val
+    scene = bench.scene(key)
+    from flexgrasp.train.objects import load_object_raw
+
+    raw = np.asarray(load_object_raw("mug").vertices)
+    assert np.allclose(scene.object_mesh.vertices, raw @ R.T + [0.1, 0.2, 0.8])
+    assert len(scene.obstacles) == 1
+    with pytest.raises(BenchmarkError, match="dset_info.npz"):
+        ReplicaGraspSet(tmp_path / "nothing")
+
+
+# ------------------------------------------------------------------ metrics
+def test_contact_and_penetration_of_a_sphere_half_inside_a_box():
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    box = trimesh.creation.box(extents=[0.4, 0.4, 0.2])  # top face at z = 0.1
+    v = np.asarray(sphere.vertices) + [0, 0, 0.1]  # centred on the top face
+    for sigma_mm in (1.0, 5.0):
+        contact, penet = object_contact_penetration(v, box.vertices, box.faces,
+                                                    (sigma_mm / 1000) ** 2)  # fmt: skip
+        dz = v[:, 2] - 0.1  # the signed distance to the box near its top face
+        tol = sigma_mm / 1000
+        assert contact == pytest.approx(100 * np.mean(np.abs(dz) <= tol), abs=1e-9)
+        assert penet == pytest.approx(100 * np.mean(dz < -tol), abs=1e-9)
+        assert 40 < penet < 50  # half the sphere, less the contact band
+
+
+def test_obstacle_penetration_ground_and_diversity():
+    box = trimesh.creation.box(extents=[1.0, 1.0, 1.0])
+    exact = ExactSDF([box], margin_m=0.005)  # the metric removes the search's margin
+    pts = np.stack(np.meshgrid(np.linspace(-0.9, 0.1, 20), [0.0], [0.0]), -1).reshape(-1, 3)
+    inside = np.mean(pts[:, 0] > -0.5 + 0.001) * 100
+    assert obstacle_penetration(pts, exact, 1e-6) == pytest.approx(inside)
+    assert obstacle_penetration(pts, None) == 0.0
+    assert ground_distance_cm(np.array([[0, 0, 0.03], [0, 0, 1.0]])) == pytest.approx(3.0)
+    a = np.random.default_rng(0).normal(size=(50, 3))
+    assert pairwise_diversity_cm(np.stack([a, a])) == 0.0
+    assert pairwise_diversity_cm(np.stack([a, a + [0.03, 0, 0]])) == pytest.approx(3.0)
+    assert sigma_to_metres(1e-6) == pytest.approx(0.001)
+
+
+# ------------------------------------------------------------------ evaluation
+def test_eval_is_resumable_and_writes_the_reports(small_set, tmp_path):
+    from flexgrasp.config import Config
+    from flexgrasp.evaluate.benchmark import run_benchmark_eval
+
+    out, _ = small_set
+    cfg = Config().with_overrides([
+        "search.latents=12", "search.iters=6", "search.keep=3", "search.prune_iters=[3]",
+        "geometry.sdf_voxel_m=0.02",
+    ])  # fmt: skip
+    run = tmp_path / "runs" / "flex"
+    metrics = run_benchmark_eval(out, run, cfg, split="val", limit=2)
+    for key in ("obj_contact_pct", "obj_penet_pct", "obst_penet_pct", "ground_cm",
+                "div_samp_cm", "div_all_cm", "hand_match_mm", "seconds_per_instance",
+                "instances"):  # fmt: skip
+        assert key in metrics
+    assert metrics["instances"] + metrics["infeasible"] >= 2
+    for name in ("rows.jsonl", "metrics.json", "table.md", "table.csv", "by_height.png",
+                 "sigma.png", "contact_sheet.png"):  # fmt: skip
+        assert (run / name).is_file(), name
+    rows = [json.loads(x) for x in (run / "rows.jsonl").read_text().splitlines()]
+    assert len(rows) == 2 and set(rows[0]["by_sigma_mm"]) == {"0.5", "1.0", "2.0", "5.0"}
+    stamp = {p.name: p.stat().st_mtime_ns for p in (run / "rows").glob("*.json")}
+    again = run_benchmark_eval(out, run, cfg, split="val", limit=2)  # resumes: nothing to do
+    assert {p.name: p.stat().st_mtime_ns for p in (run / "rows").glob("*.json")} == stamp
+    assert again["obj_contact_pct"] == pytest.approx(metrics["obj_contact_pct"])
+    table = (run / "table.md").read_text()
+    assert "FLEX, paper" in table and "flex (this benchmark)" in table
