@@ -169,3 +169,18 @@ def test_eval_is_resumable_and_writes_the_reports(small_set, tmp_path):
     assert again["obj_contact_pct"] == pytest.approx(metrics["obj_contact_pct"])
     table = (run / "table.md").read_text()
     assert "FLEX, paper" in table and "flex (this benchmark)" in table
+
+
+def test_cli_bench_build_and_eval_help(tmp_path):
+    from typer.testing import CliRunner
+
+    from flexgrasp.cli import app
+
+    res = CliRunner().invoke(app, ["bench", "build", "--out", str(tmp_path / "b"), "--objects",
+                                   "cubesmall", "--receptacles", "table", "--workers", "1"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "2 of 2 placements at rest" in res.output
+    assert (tmp_path / "b" / "dset_info.npz").is_file()
+    res = CliRunner().invoke(app, ["eval", "--help"])
+    assert res.exit_code == 0
+    assert all(s in res.output for s in ("--bench", "--split", "--limit", "pose-prior"))

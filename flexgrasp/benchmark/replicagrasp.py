@@ -49,7 +49,10 @@ class Instance:
 
 def parse_key(key: str) -> tuple[str, str, str, int]:
     """``{obj}_{receptacle}_{orientation}_{index}`` -> (obj, receptacle, orientation, index)."""
-    head, orientation, index = key.rsplit("_", 2)
+    parts = key.rsplit("_", 2)
+    if len(parts) != 3:
+        raise BenchmarkError(f"instance key '{key}' is not obj_receptacle_orientation_index")
+    head, orientation, index = parts
     obj, _, receptacle = head.partition("_")
     if not obj or not receptacle or not index.isdigit():
         raise BenchmarkError(f"instance key '{key}' is not obj_receptacle_orientation_index")

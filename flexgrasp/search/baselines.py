@@ -18,6 +18,7 @@ from flexgrasp.search.flex import (
     initial_state,
     loss_weights,
     mapping_heads,
+    report,
 )
 from flexgrasp.search.problem import Candidates, GraspProblem
 
@@ -60,11 +61,7 @@ def ranking_search(problem: GraspProblem, progress: Progress | None = None) -> S
             order = torch.argsort(pool_loss)[: s.keep]
             best, best_loss = pool.index(order), pool_loss[order]
             done += n
-            row = {"iter": done, "survivors": len(best_loss), "best": float(best_loss[0]),
-                   "median": float(best_loss.median())}  # fmt: skip
-            history.append(row)
-            if progress is not None:
-                progress(row)
+            report(history, progress, done, best_loss)
     except KeyboardInterrupt:
         interrupted = True
     if best is None:
@@ -145,11 +142,7 @@ def cmaes_search(problem: GraspProblem, progress: Progress | None = None) -> Sea
                 i = int(torch.argmin(loss[r]))
                 if loss[r, i] < best_loss[r]:
                     best_loss[r], best_x[r] = loss[r, i], x[r, i]
-            row = {"iter": g, "survivors": len(runs), "best": float(best_loss.min()),
-                   "median": float(best_loss.median())}  # fmt: skip
-            history.append(row)
-            if progress is not None:
-                progress(row)
+            report(history, progress, g, best_loss)
     except KeyboardInterrupt:
         interrupted = True
     cand = _unpack(best_x.float().to(problem.device), dv, dw)

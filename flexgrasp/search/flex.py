@@ -174,6 +174,18 @@ def _shrink_param(opt: torch.optim.Optimizer, old: nn.Parameter, idx: torch.Tens
 Progress = Callable[[dict], None]
 
 
+def report(history: list[dict], progress: Progress | None, it: int, losses: torch.Tensor,
+           terms: dict[str, torch.Tensor] | None = None) -> None:  # fmt: skip
+    """Append a progress row (iteration, survivors, best and median loss, term means)."""
+    row = {"iter": it, "survivors": len(losses), "best": float(losses.min()),
+           "median": float(losses.median())}  # fmt: skip
+    for k, v in (terms or {}).items():
+        row[k] = float(v)
+    history.append(row)
+    if progress is not None:
+        progress(row)
+
+
 def flex_search(problem: GraspProblem, progress: Progress | None = None) -> SearchOutcome:
     """Run FLEX on ``problem`` with its configuration; returns the best ``keep`` candidates.
 
@@ -220,13 +232,9 @@ def flex_search(problem: GraspProblem, progress: Progress | None = None) -> Sear
                         p.grad.nan_to_num_(0.0, 0.0, 0.0)
             opt.step()
             last = torch.where(finite, ev.total.detach(), torch.full_like(ev.total, math.inf))
-            row = {"iter": it, "survivors": len(last), "best": float(last.min()),
-                   "median": float(last.median())}  # fmt: skip
-            for k in LOSS_TERMS:
-                row[k] = float(ev.terms[k].detach()[finite].mean()) if finite.any() else math.nan
-            history.append(row)
-            if progress is not None:
-                progress(row)
+            means = {k: ev.terms[k].detach()[finite].mean() if finite.any() else math.nan
+                     for k in LOSS_TERMS}  # fmt: skip
+            report(history, progress, it, last, means)
     except KeyboardInterrupt:
         interrupted = True
     # the candidates as they are now (after the last step), best first
