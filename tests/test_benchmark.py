@@ -176,8 +176,9 @@ def test_cli_bench_build_and_eval_help(tmp_path):
 
     from flexgrasp.cli import app
 
-    res = CliRunner().invoke(app, ["bench", "build", "--out", str(tmp_path / "b"), "--objects",
-                                   "cubesmall", "--receptacles", "table", "--workers", "1"])  # fmt: skip
+    args = ["bench", "build", "--out", str(tmp_path / "b"), "--objects", "cubesmall",
+            "--receptacles", "table", "--workers", "1"]  # fmt: skip
+    res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
     assert "2 of 2 placements at rest" in res.output
     assert (tmp_path / "b" / "dset_info.npz").is_file()
