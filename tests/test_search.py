@@ -280,6 +280,9 @@ def test_config_errors(demo_scene):
         grasp(demo_scene, small("search.method=annealing"))
     with pytest.raises(flexgrasp.ConfigError, match="search.ablation"):
         grasp(demo_scene, small("search.ablation=no_hands"))
+    if not torch.cuda.is_available():
+        with pytest.raises(flexgrasp.ConfigError, match="no CUDA device"):
+            grasp(demo_scene, small("models.device=cuda"))
 
 
 def test_cli_grasp_and_demo(tmp_path):

@@ -131,3 +131,13 @@ def test_preview_shows_samples_and_object(result_dir):
     for rgb in distinct_colors(3)[:2]:
         assert _colourful_share(img, rgb) > 0.001
     assert _colourful_share(img, (0.95, 0.45, 0.1)) > 0.0002  # the object (orange)
+
+
+def test_click_ray_finds_the_nearest_surface():
+    from flexgrasp.viz.viewer import _ray_hit
+
+    near = trimesh.creation.box(extents=[1, 1, 1])  # faces at x = +-0.5
+    far = trimesh.creation.box(extents=[1, 1, 1]).apply_translation([3, 0, 0])
+    hit = _ray_hit([far, near], origin=(-5, 0.1, 0.2), direction=(1, 0, 0))
+    assert np.allclose(hit, [-0.5, 0.1, 0.2])
+    assert _ray_hit([near], origin=(-5, 3, 0), direction=(1, 0, 0)) is None
