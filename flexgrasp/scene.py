@@ -185,7 +185,7 @@ def load_scene(path: str | Path) -> Scene:
 def _enclosed(obstacle_sd, center: np.ndarray, rays: int = 256, reach_m: float = 3.0) -> bool:
     """Every ray from ``center`` meets an obstacle within ``reach_m``: marched in 1 cm steps,
     a step within 5 mm of a surface counts as a hit, so no wall is stepped over."""
-    from flexgrasp.evaluate.grasp_prior import fibonacci_sphere
+    from flexgrasp.geometry.sampling import fibonacci_sphere
 
     dirs = fibonacci_sphere(rays).numpy().astype(np.float64)
     dirs = dirs[dirs[:, 2] > -0.2]  # the floor closes the scene from below anyway

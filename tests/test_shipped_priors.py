@@ -54,7 +54,7 @@ def test_eval_grasp_prior_small(anny_hand, tmp_path):
 
 @pytest.mark.parametrize("name", ["mug", "apple"])
 def test_grasp_prior_follows_alpha_on_held_out_objects(anny_hand, name):
-    from flexgrasp.evaluate.grasp_prior import fibonacci_sphere
+    from flexgrasp.geometry.sampling import fibonacci_sphere
     from flexgrasp.geometry.sdf import ExactSDF
     from flexgrasp.priors.grabnet import load_grasp_prior
     from flexgrasp.train.grasp_synthesis import PALM_NORMAL_WRIST, approach_frames

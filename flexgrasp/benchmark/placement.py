@@ -10,7 +10,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from flexgrasp.benchmark.receptacles import Receptacle
-from flexgrasp.evaluate.hold import _mesh_xml
+from flexgrasp.evaluate.hold import mesh_xml
 
 REST_SECONDS = 5.0
 
@@ -39,7 +39,7 @@ def simulate_drop(
     angular (rad/s) speeds. pieces: convex pieces of the object, raw object frame."""
     import mujoco
 
-    assets = [_mesh_xml(f"o{k}", p) for k, p in enumerate(pieces)]
+    assets = [mesh_xml(f"o{k}", p) for k, p in enumerate(pieces)]
     geoms = [f'<geom type="mesh" mesh="o{k}" density="{density}" friction="{friction} 0.01 '
              '0.001"/>' for k in range(len(pieces))]  # fmt: skip
     boxes = []

@@ -28,7 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from flexgrasp.config import Config
-from flexgrasp.evaluate.metrics import aggregate, object_contact_penetration, obstacle_penetration
+from flexgrasp.evaluate.metrics import (
+    aggregate,
+    contact_penetration_from_sd,
+    human_to_obstacle_sd,
+    object_to_human_sd,
+)
 
 SIGMAS_MM = (0.5, 1.0, 2.0, 5.0)
 DIV_VERTICES = 1000
@@ -74,18 +79,22 @@ def evaluate_instance(bench, key: str, cfg: Config, models, div_ids: np.ndarray)
         return row, np.zeros((0, len(div_ids), 3), np.float16), None
     row["metrics"] = {k: v for k, v in result.metrics.items() if k != "seconds_per_instance"}
     row["sample_metrics"] = result.sample_metrics
-    obj_v = np.asarray(scene.object_mesh.vertices)
     from flexgrasp.geometry.sdf import ExactSDF
 
+    obj_v = np.asarray(scene.object_mesh.vertices)
     exact = ExactSDF(scene.obstacles, margin_m=0.0) if scene.obstacles else None
+    # the distances do not depend on sigma: query once per sample, threshold per sigma
+    sds = [(object_to_human_sd(obj_v, v, result.faces),
+            None if exact is None else human_to_obstacle_sd(v, exact))
+           for v in result.vertices]  # fmt: skip
     by_sigma = {}
     for mm in SIGMAS_MM:
         sigma = (mm / 1000) ** 2
         samples = []
-        for v in result.vertices:
-            c, p = object_contact_penetration(obj_v, v, result.faces, sigma)
-            samples.append({"obj_contact_pct": c, "obj_penet_pct": p,
-                            "obst_penet_pct": obstacle_penetration(v, exact, sigma)})  # fmt: skip
+        for obj_sd, obst_sd in sds:
+            c, p = contact_penetration_from_sd(obj_sd, sigma)
+            o = 0.0 if obst_sd is None else contact_penetration_from_sd(obst_sd, sigma)[1]
+            samples.append({"obj_contact_pct": c, "obj_penet_pct": p, "obst_penet_pct": o})
         by_sigma[str(mm)] = aggregate(samples)
     row["by_sigma_mm"] = by_sigma
     return row, result.vertices[:, div_ids].astype(np.float16), result.vertices[0]
@@ -229,11 +238,10 @@ def write_tables(parent: Path, out: Path) -> None:
     """table.md / table.csv in ``out`` over every run found beside it (``parent/*/metrics.json``),
     grouped like the paper: main (FLEX vs the paper's FLEX), ablations, search methods."""
     runs = {}
-    for p in sorted(Path(parent).glob("*/metrics.json")) + [out / "metrics.json"]:
-        if p.is_file():
-            m = json.loads(p.read_text())
-            if "label" in m and "bench" in m:  # runs of this command only
-                runs[m["label"]] = m
+    for p in sorted(Path(parent).glob("*/metrics.json")):  # ``out`` is one of them
+        m = json.loads(p.read_text())
+        if "label" in m and "bench" in m:  # runs of this command only
+            runs[m["label"]] = m
     header = "| method | " + " | ".join(c for _, c in COLUMNS) + " |"
     sep = "|---" * (len(COLUMNS) + 1) + "|"
 

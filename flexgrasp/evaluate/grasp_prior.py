@@ -21,18 +21,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from flexgrasp.geometry.sampling import fibonacci_sphere
 from flexgrasp.geometry.sdf import ExactSDF
 from flexgrasp.train.grasp_synthesis import PALM_NORMAL_WRIST, HandRegions, approach_frames
 from flexgrasp.train.objects import HELD_OUT_OBJECTS, contact_pieces, load_object
-
-
-def fibonacci_sphere(count: int) -> torch.Tensor:
-    """(count, 3) unit vectors spread evenly over the sphere."""
-    i = torch.arange(count, dtype=torch.float64) + 0.5
-    z = 1 - 2 * i / count
-    phi = np.pi * (1 + 5**0.5) * i
-    r = torch.sqrt(1 - z**2)
-    return torch.stack([r * torch.cos(phi), r * torch.sin(phi), z], -1).float()
 
 
 def penetration_volume_cm3(hand_v, hand_f, obj_v, obj_f, voxel_m: float = 0.002) -> float:

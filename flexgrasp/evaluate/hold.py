@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def _mesh_xml(name: str, vertices: np.ndarray) -> str:
+def mesh_xml(name: str, vertices: np.ndarray) -> str:
     flat = " ".join(f"{x:.5f}" for x in np.asarray(vertices).ravel())
     return f'<mesh name="{name}" vertex="{flat}"/>'
 
@@ -36,10 +36,10 @@ def hold_test(
         pts = hand_vertices[hand_parts == part]
         if len(pts) < 4 or np.linalg.matrix_rank(pts - pts.mean(0)) < 3:
             continue
-        assets.append(_mesh_xml(f"h{k}", pts))
+        assets.append(mesh_xml(f"h{k}", pts))
         hand_geoms.append(f'<geom type="mesh" mesh="h{k}" friction="{friction} 0.01 0.001"/>')
     for k, piece in enumerate(object_pieces):
-        assets.append(_mesh_xml(f"o{k}", piece))
+        assets.append(mesh_xml(f"o{k}", piece))
         obj_geoms.append(f'<geom type="mesh" mesh="o{k}" density="{density}" '
                          f'friction="{friction} 0.01 0.001"/>')  # fmt: skip
     g = " ".join(str(x) for x in gravity)

@@ -45,6 +45,24 @@ def sigma_to_metres(sigma: float) -> float:
     return math.sqrt(sigma)
 
 
+def object_to_human_sd(
+    object_vertices: np.ndarray, human_vertices: np.ndarray, human_faces: np.ndarray
+) -> np.ndarray:
+    """(O,) signed distances (m) of the object's vertices to one human mesh (negative inside)."""
+    return ExactSDF.from_arrays(human_vertices, human_faces, margin_m=0.0).query(object_vertices)[0]
+
+
+def human_to_obstacle_sd(human_vertices: np.ndarray, obstacle_sdf: ExactSDF) -> np.ndarray:
+    """(V,) signed distances (m) of the human's vertices to the *unthickened* obstacles."""
+    return obstacle_sdf.query(human_vertices)[0] + obstacle_sdf.margin_m
+
+
+def contact_penetration_from_sd(sd: np.ndarray, sigma: float = 1e-6) -> tuple[float, float]:
+    """(% with |sd| <= sigma's distance, % with sd < -sigma's distance)."""
+    tol = sigma_to_metres(sigma)
+    return float(100 * np.mean(np.abs(sd) <= tol)), float(100 * np.mean(sd < -tol))
+
+
 def object_contact_penetration(
     object_vertices: np.ndarray,
     human_vertices: np.ndarray,
@@ -52,9 +70,8 @@ def object_contact_penetration(
     sigma: float = 1e-6,
 ) -> tuple[float, float]:
     """(contact %, penetration %) of the object's vertices (O, 3) against one human mesh."""
-    sd, _ = ExactSDF.from_arrays(human_vertices, human_faces, margin_m=0.0).query(object_vertices)
-    tol = sigma_to_metres(sigma)
-    return float(100 * np.mean(np.abs(sd) <= tol)), float(100 * np.mean(sd < -tol))
+    sd = object_to_human_sd(object_vertices, human_vertices, human_faces)
+    return contact_penetration_from_sd(sd, sigma)
 
 
 def obstacle_penetration(
@@ -63,8 +80,8 @@ def obstacle_penetration(
     """% of human vertices (V, 3) inside the obstacles by more than sigma's distance."""
     if obstacle_sdf is None:
         return 0.0
-    sd = obstacle_sdf.query(human_vertices)[0] + obstacle_sdf.margin_m  # unthickened
-    return float(100 * np.mean(sd < -sigma_to_metres(sigma)))
+    return contact_penetration_from_sd(human_to_obstacle_sd(human_vertices, obstacle_sdf),
+                                       sigma)[1]  # fmt: skip
 
 
 def ground_distance_cm(human_vertices: np.ndarray) -> float:

@@ -18,7 +18,7 @@ from flexgrasp.config import ABLATIONS, SEARCH_METHODS, Config
 from flexgrasp.errors import ConfigError
 from flexgrasp.evaluate.metrics import instance_metrics
 from flexgrasp.scene import Scene, check_object, check_surroundings, load_scene
-from flexgrasp.search.flex import Progress, SearchOutcome, flex_search
+from flexgrasp.search.flex import Progress, SearchOutcome, flex_search, loss_weights
 from flexgrasp.search.problem import LOSS_TERMS, GraspProblem
 from flexgrasp.search.result import Result
 
@@ -129,8 +129,6 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
     floor), compute their losses on all vertices and the paper's metrics."""
     cfg, s = problem.cfg, problem.cfg.search
     c = outcome.candidates
-    from flexgrasp.search.flex import loss_weights
-
     with torch.no_grad():
         ev = problem.evaluate(
             c, refine_iters=s.grasp_refine_iters, weights=loss_weights(cfg),

@@ -14,7 +14,6 @@ from flexgrasp.search.flex import (
     Progress,
     SearchOutcome,
     candidates_from,
-    freeze_ablated,
     initial_state,
     loss_weights,
     mapping_heads,
@@ -129,9 +128,7 @@ def cmaes_search(problem: GraspProblem, progress: Progress | None = None) -> Sea
             x = x0[:, None].repeat(1, y.shape[1], 1)
             x[:, :, free] = x[:, :, free] + torch.from_numpy(y) * unit[free]
             flat = x.reshape(-1, x.shape[-1]).float().to(problem.device)
-            cand = freeze_ablated(_unpack(flat, dv, dw), _unpack(
-                x0[:, None].repeat(1, y.shape[1], 1).reshape(-1, x.shape[-1]).float(), dv, dw
-            ), s.ablation)  # fmt: skip
+            cand = _unpack(flat, dv, dw)  # frozen variables have unit 0: they stay at x0
             with torch.no_grad():
                 loss = problem.evaluate(cand, refine_iters=0, weights=weights,
                                         use_ground_prior=use_pgp).total.double().cpu()  # fmt: skip

@@ -222,14 +222,14 @@ class GraspProblem:
             weights_h = torch.ones(len(vs.right_hand), device=verts.device)
             weights_h[torch.as_tensor(vs.wrist)] = s.wrist_weight
             back, front = verts[:, vs.head_back], verts[:, vs.head_front]
-            sd_all = self.obstacle_sd(verts)
-            sd_coarse = sd_all[:, vs.subsampled.vertex_ids]
+            coarse = vs.subsampled.vertex_ids
         else:
             body_hand, grasp_hand = verts[:, self.pos_hand], grasp.vertices
             weights_h = self.hand_weights
-            sd_all = self.obstacle_sd(verts)
-            sd_coarse = sd_all[:, self.pos_coarse]
             back, front = verts[:, self.pos_head[0]], verts[:, self.pos_head[1]]
+            coarse = self.pos_coarse
+        sd_all = self.obstacle_sd(verts)
+        sd_coarse = sd_all[:, coarse]
         terms = {
             "hand_match": hand_match_loss(body_hand, grasp_hand, weights_h),
             "obstacle_inter": obstacle_intersection_loss(sd_all),

@@ -18,6 +18,7 @@ import numpy as np
 import trimesh
 
 from flexgrasp.errors import ConfigError, FlexgraspError
+from flexgrasp.search.result import load_result_arrays
 from flexgrasp.viz.render import distinct_colors
 
 OBJECT_RGB = (240, 115, 25)
@@ -47,8 +48,7 @@ def load_result_meshes(folder: str | Path) -> ResultMeshes:
             "written by `flexgrasp grasp --out DIR`)"
         )
     info = json.loads(js.read_text())
-    with np.load(npz) as data:
-        arrays = {k: data[k] for k in data.files}
+    arrays = load_result_arrays(folder)
     obstacles = None
     if arrays.get("obstacle_faces") is not None and len(arrays["obstacle_faces"]):
         obstacles = trimesh.Trimesh(arrays["obstacle_vertices"], arrays["obstacle_faces"],
@@ -167,14 +167,16 @@ def start_viewer(folder: str | Path, port: int = 8080, host: str = "127.0.0.1"):
 
     with server.gui.add_folder("losses and metrics", expand_by_default=False):
         server.gui.add_markdown(_sample_table(meshes))
-    pickable = [meshes.object_mesh] + ([meshes.obstacles] if meshes.obstacles else [])
-    pickable += [trimesh.Trimesh(v, meshes.faces, process=False) for v in meshes.samples]
+    # (mesh, handle): the scene is always pickable, a sample only while it is shown
+    pickable = [(meshes.object_mesh, None)] + ([(meshes.obstacles, None)] if meshes.obstacles
+                                               else [])  # fmt: skip
+    pickable += [(trimesh.Trimesh(v, meshes.faces, process=False), h)
+                 for v, h in zip(meshes.samples, handles, strict=True)]  # fmt: skip
 
     @server.scene.on_click()
     def _(event) -> None:
-        point = _ray_hit([m for i, m in enumerate(pickable)
-                          if i < 2 or handles[i - len(pickable) + len(handles)].visible],
-                         event.ray_origin, event.ray_direction)  # fmt: skip
+        shown = [m for m, h in pickable if h is None or h.visible]
+        point = _ray_hit(shown, event.ray_origin, event.ray_direction)
         if point is not None:
             event.client.camera.look_at = point
 
