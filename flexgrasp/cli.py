@@ -231,8 +231,13 @@ def train_grasp_prior_cmd(
     seed: int = typer.Option(0, help="Random seed of the synthesis and the training."),
     per_object: int = typer.Option(128, help="Grasps attempted per training object."),
     epochs_coarse: int = typer.Option(40, help="Epochs of CoarseNet."),
-    epochs_refine: int = typer.Option(8, help="Epochs of RefineNet."),
-    penetration_weight: float = typer.Option(0.0, help="Weight of the hand-in-object loss."),
+    epochs_refine: int = typer.Option(20, help="Epochs of RefineNet."),
+    penetration_weight: float = typer.Option(
+        0.05, help="RefineNet: weight of the hand-in-object depth (cm, summed over vertices)."
+    ),
+    contact_weight: float = typer.Option(
+        1.0, help="RefineNet: weight of the training grasp's contacts kept on the surface."
+    ),
     grasps: Path | None = typer.Option(None, help="Reuse a synthesized grasp set."),
 ) -> None:
     """Synthesize anny grasps on the GRAB training objects and train the grasp prior."""
@@ -247,7 +252,8 @@ def train_grasp_prior_cmd(
     path = train_grasp_prior(
         AnnyHand(), GraspPriorTraining(seed=seed, per_object=per_object),
         GraspNetTraining(seed=seed, epochs_coarse=epochs_coarse, epochs_refine=epochs_refine,
-                         penetration_weight=penetration_weight),  # fmt: skip
+                         penetration_weight=penetration_weight,
+                         contact_weight=contact_weight),  # fmt: skip
         out or DATA_DIR, log=console.print, grasps_path=grasps,
     )  # fmt: skip
     console.print(f"  grasp prior: {path}")

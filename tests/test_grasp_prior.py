@@ -122,3 +122,13 @@ def test_hold_test_squeeze_holds_and_no_hand_drops():
     far = verts + [0.0, 0.0, 0.5]
     held, moved = hold_test(far, parts, [cube])
     assert not held and moved > 0.5
+
+
+def test_new_refinenet_starts_as_the_identity(anny_hand):
+    from flexgrasp.train.grasp_prior import GraspNetTraining, make_grasp_prior
+
+    prior = make_grasp_prior(anny_hand, GraspNetTraining(n_bps=64, n_points=32)).eval()
+    gen = torch.Generator().manual_seed(0)
+    h2o, pose6d, transl = (torch.randn(4, n, generator=gen) for n in (32, 120, 3))
+    p, t = prior.refine.step(h2o, pose6d, transl)
+    assert torch.equal(p, pose6d) and torch.equal(t, transl)

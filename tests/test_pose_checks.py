@@ -1,6 +1,7 @@
 """Plausibility checks: centre of mass, self-penetration, support and balance."""
 
 import numpy as np
+import pytest
 import torch
 import trimesh
 
@@ -83,3 +84,30 @@ def test_upright_squat_falls_and_balance_fixes_it(anny_body, pose_checks):
                                 np.array([0, 0, -1.0]))  # fmt: skip
     assert sup.balanced and pose_checks.contact_parts(contact) == {"foot.L", "foot.R"}
     assert anny_body.limits.within(pose, tol_rad=1e-3).all()
+
+
+def test_support_deficit_measures_the_distance_outside_the_polygon():
+    from flexgrasp.models.pose_checks import support_deficit
+
+    square = torch.tensor([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.0], [0.5, 0.5, 0.8]])
+    com = torch.tensor([[0.5, 0.5, 1.0], [1.5, 0.5, 1.0], [0.5, -0.25, 1.0]], requires_grad=True)
+    d = support_deficit(square.expand(3, -1, -1), com)
+    assert torch.allclose(d, torch.tensor([0.0, 0.5, 0.25]), atol=1e-6)
+    d.sum().backward()  # outside, the gradient points away from the polygon
+    assert torch.allclose(com.grad[1], torch.tensor([1.0, 0.0, 0.0]))
+    assert torch.allclose(com.grad[2], torch.tensor([0.0, -1.0, 0.0]))
+    # two contacts (a line): the distance to the nearest one
+    line = torch.tensor([[[0, 0, 0], [1, 0, 0], [0.5, 0, 1.0]]], dtype=torch.float32)
+    assert float(support_deficit(line, torch.tensor([[0.0, 0.3, 0.5]]))) == pytest.approx(0.3)
+    # a margin asks the centre of mass to stay clear of the edge
+    near_edge = torch.tensor([[0.5, 0.01, 1.0]])
+    assert float(support_deficit(square[None], near_edge)) == 0.0
+    assert float(support_deficit(square[None], near_edge, margin_m=0.05)) == pytest.approx(0.04)
+
+
+def test_linear_com_follows_the_volume_centroid(anny_body, pose_checks):
+    gen = torch.Generator().manual_seed(1)
+    pose = anny_body.limits.sample(32, gen) * 0.5
+    points, _, com = pose_checks.pose(pose)
+    err = (pose_checks.linear_com(points) - com).norm(dim=-1)
+    assert float(err.max()) < 0.03

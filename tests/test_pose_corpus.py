@@ -67,7 +67,8 @@ def test_training_is_reproducible(anny_body, tmp_path):
 
     cfg = PosePriorTraining(per_family=4, batch=24, max_rounds=2, use_mocap=False,
                             vae_epochs=2, pgp_epochs=2, num_neurons=32,
-                            augment_samples=64, penetration_weight=1.0)  # fmt: skip
+                            augment_samples=64, penetration_weight=1.0,
+                            balance_weight=1.0, sample_batch=8, sample_every=1)  # fmt: skip
     a = train_pose_prior(anny_body, cfg, tmp_path / "a", log=lambda *_: None)
     b = train_pose_prior(anny_body, cfg, tmp_path / "b", log=lambda *_: None)
     va, vb = PoseVAE.from_file(a["pose_prior"]), PoseVAE.from_file(b["pose_prior"])

@@ -94,3 +94,31 @@ def test_grid_too_large_coarsens_with_warning(cupboard_meshes):
     with pytest.warns(UserWarning, match="voxels"):
         grid = SDFGrid.from_exact(exact, voxel_m=0.01, max_voxels=100_000)
     assert grid.voxel > 0.01 and grid.values.numel() <= 110_000
+
+
+def test_fused_kernel_matches_torch_reference():
+    """The Warp CPU kernel and the torch reference read the same values and gradients,
+    inside the lattice, on its faces and far outside it."""
+    from flexgrasp.geometry.sdf import _trilinear
+    from flexgrasp.geometry.warp_kernels import trilinear_value_grad, warp_available
+
+    if not warp_available():
+        pytest.skip("warp is not importable here")
+    gen = torch.Generator().manual_seed(0)
+    grid = SDFGrid(torch.randn(9, 11, 13, generator=gen), np.array([-0.1, -0.2, 0.3]), 0.02)
+    inside = torch.rand(2000, 3, generator=gen) * torch.tensor([0.24, 0.2, 0.16])
+    outside = (torch.rand(2000, 3, generator=gen) - 0.5) * 2.0
+    corners = torch.tensor([[0.0, 0.0, 0.0], [0.24, 0.2, 0.16], [0.24, 0.0, 0.1]])
+    points = torch.cat([inside, outside, corners]) + grid.origin
+    value, grad = trilinear_value_grad(grid.values[0, 0], grid.origin, grid.voxel, points)
+    ref_value, ref_grad = _trilinear(grid, points)
+    assert torch.allclose(value, ref_value, atol=1e-5)
+    assert torch.allclose(grad, ref_grad, atol=1e-4)
+    # 0.5 m beyond the +x face: the face's value plus the distance, gradient +x
+    face = grid.origin + torch.tensor([0.24, 0.1, 0.08])
+    far = face + torch.tensor([0.5, 0.0, 0.0])
+    v, g = trilinear_value_grad(
+        grid.values[0, 0], grid.origin, grid.voxel, torch.stack([face, far])
+    )
+    assert float(v[1] - v[0]) == pytest.approx(0.5, abs=1e-5)
+    assert torch.allclose(g[1], torch.tensor([1.0, g[0, 1], g[0, 2]]))

@@ -7,9 +7,9 @@ Two fields over the same definition ``sd(p) = d_mesh(p) * sign(p) - margin``:
   thin-walled furniture. Used by the metrics; differentiable through a custom autograd
   function (the gradient of a distance field is the unit vector from the closest point).
 - :class:`SDFGrid`: the exact field sampled once per scene on a voxel grid and read with
-  trilinear interpolation (``grid_sample``): differentiable and fast, for the optimizer.
-  It is built coarse-to-fine: a coarse grid everywhere, exact values on the fine grid only
-  in the narrow band where the coarse interpolation cannot decide the sign.
+  trilinear interpolation (a fused Warp kernel on the CPU): differentiable and fast, for the
+  optimizer. It is built coarse-to-fine: a coarse grid everywhere, exact values on the fine
+  grid only in the narrow band where the coarse interpolation cannot decide the sign.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 import trimesh
+
+from flexgrasp.geometry.warp_kernels import trilinear_value_grad
 
 
 def _merge(meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh]) -> tuple[np.ndarray, np.ndarray]:
@@ -194,7 +196,8 @@ class SDFGrid(torch.nn.Module):
     def value_and_grad(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Without autograd: (N,) values and (N, 3) gradients."""
         p = points.detach().reshape(-1, 3)
-        value, grad = _trilinear(self, p)
+        fused = trilinear_value_grad(self.values[0, 0], self.origin, self.voxel, p)
+        value, grad = _trilinear(self, p) if fused is None else fused
         if self.exact is not None and self.refine_m > 0:
             near = torch.nonzero(value.abs() < self.refine_m).squeeze(1)
             if len(near):
@@ -205,8 +208,8 @@ class SDFGrid(torch.nn.Module):
 
 
 def _trilinear(grid: SDFGrid, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    # One pass computes the value and its analytic gradient (8 gathers) on contiguous
-    # per-axis vectors, about twice as fast on a CPU as grid_sample forward + backward.
+    # The torch reference (and the CUDA path) of the fused CPU kernel. One pass computes the
+    # value and its analytic gradient (8 gathers) on contiguous per-axis vectors.
     vals = grid.values.view(-1)
     nz, ny, nx = grid.values.shape[-3:]
     inv = 1.0 / grid.voxel

@@ -158,17 +158,27 @@ class _AnnyLayer(torch.nn.Module):
         return torch.cat(rs, 1)[:, self._level_inverse], torch.cat(ts, 1)[:, self._level_inverse]
 
     def pose(
-        self, rotations: dict[torch.Tensor, torch.Tensor] | None, batch: int, vertex_ids=None
+        self,
+        rotations: dict[torch.Tensor, torch.Tensor] | None,
+        batch: int,
+        vertex_ids=None,
+        world=None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """rotations: {bone indices (n,) -> (B, n, 3, 3)}. Returns vertices (B, K, 3) in the
-        model frame (root at the origin), posed bone rotations (B, bones, 3, 3) and bone
-        heads (B, bones, 3)."""
+        """rotations: {bone indices (n,) -> (B, n, 3, 3)}. Returns vertices (B, K, 3), posed
+        bone rotations (B, bones, 3, 3) and bone heads (B, bones, 3), in the model frame (root
+        at the origin), or in the world when ``world(rotations, heads)`` gives the rigid
+        placement (R (B, 3, 3), t (B, 3)): x -> R x + t. The placement moves the bones before
+        skinning (the skin weights sum to one), which saves a pass over the vertices."""
         dev, dt = self.rest_vertices.device, self.rest_vertices.dtype
         n_b = len(self.bone_labels)
         rot = torch.eye(3, device=dev, dtype=dt).repeat(batch, n_b, 1, 1)
         for idx, r in (rotations or {}).items():
             rot[:, idx.to(dev)] = r.to(dt)
         pr, pt = self.kinematics(rot)
+        if world is not None:
+            R, t = world(pr, pt)
+            pr = R[:, None] @ pr
+            pt = pt @ R.transpose(1, 2) + t[:, None]
         # skinning transforms T_c = W_c P_c^-1
         rest_r, rest_t = self.rest_bone_poses[:, :3, :3], self.rest_bone_poses[:, :3, 3]
         tr = pr @ rest_r.transpose(1, 2)
@@ -178,14 +188,14 @@ class _AnnyLayer(torch.nn.Module):
             vertex_ids = torch.as_tensor(vertex_ids, device=dev, dtype=torch.long)
             weights, rest = weights[vertex_ids], rest[vertex_ids]
         used = torch.nonzero(weights.sum(0) > 0).squeeze(1)  # bones that move these vertices
-        weights = weights[:, used]
-        top = torch.cat([tr[:, used], tt[:, used, :, None]], -1).reshape(batch, len(used), 12)
-        # One GEMM (K, bones) @ (bones, B*12) is much faster than B small ones.
-        blended = (weights @ top.permute(1, 0, 2).reshape(len(used), batch * 12)).reshape(
-            -1, batch, 3, 4
-        )
+        # v_k = sum_j w_kj T_j [r_k; 1] = G_k . T with G[k, (j, c)] = w_kj [r_k; 1]_c: one GEMM
+        # (K, 4 bones) @ (4 bones, B * 3) whose output is the vertices themselves (blending
+        # the (B, K, 3, 4) transforms first moved ~12x more memory)
         rest_h = torch.cat([rest, torch.ones_like(rest[:, :1])], 1)  # (K, 4)
-        verts = torch.einsum("kbij,kj->bki", blended, rest_h)
+        g = (weights[:, used, None] * rest_h[:, None, :]).reshape(len(rest), 4 * len(used))
+        top = torch.cat([tr[:, used], tt[:, used, :, None]], -1)  # (B, bones, 3, 4)
+        t = top.permute(1, 3, 0, 2).reshape(4 * len(used), batch * 3)
+        verts = (g @ t).reshape(len(rest), batch, 3).transpose(0, 1)
         return verts, pr, pt
 
 
@@ -223,14 +233,12 @@ class AnnyHand(HandModel):
                 f"got {tuple(hand_pose.shape)}"
             )
         rot = {self._finger_idx: as_rotmat(hand_pose, 3)}
-        verts, pr, pt = self.layer.pose(rot, batch, vertex_ids)
-        # Express everything in the wrist frame, then place that frame in the world.
-        r_w, t_w = pr[:, self._wrist], pt[:, self._wrist]
-        R = as_rotmat(global_orient, 2).to(verts)
-        M = R @ r_w.transpose(1, 2)
-        verts = (verts - t_w[:, None]) @ M.transpose(1, 2) + transl[:, None]
-        joints = (pt - t_w[:, None]) @ M.transpose(1, 2) + transl[:, None]
-        frames = M[:, None] @ pr
+
+        def wrist_in_world(pr, pt):  # the wrist bone's frame goes to (global_orient, transl)
+            M = as_rotmat(global_orient, 2).to(pr) @ pr[:, self._wrist].transpose(1, 2)
+            return M, transl.to(pt) - (M @ pt[:, self._wrist, :, None])[..., 0]
+
+        verts, frames, joints = self.layer.pose(rot, batch, vertex_ids, world=wrist_in_world)
         return ModelOutput(vertices=verts, joints=joints, joint_frames=frames)
 
 
@@ -280,15 +288,16 @@ class AnnyBody(BodyModel):
         rot = {self._body_idx: as_rotmat(body_pose, 3)}
         if right_hand_pose is not None:
             rot[self._hand_idx] = as_rotmat(right_hand_pose, 3)
-        verts, frames, joints = self.layer.pose(rot, batch, vertex_ids)
-        if global_orient is not None:  # the root sits at the origin: rotate about it
-            R = as_rotmat(global_orient, 2).to(verts)
-            verts = verts @ R.transpose(1, 2)
-            joints = joints @ R.transpose(1, 2)
-            frames = R[:, None] @ frames
-        if transl is not None:
-            verts = verts + transl[:, None]
-            joints = joints + transl[:, None]
+        world = None
+        if global_orient is not None or transl is not None:
+
+            def world(pr, pt):  # the root sits at the origin: rotate about it, then shift
+                eye = torch.eye(3, dtype=pr.dtype, device=pr.device).expand(batch, 3, 3)
+                R = eye if global_orient is None else as_rotmat(global_orient, 2).to(pr)
+                t = pt.new_zeros(batch, 3) if transl is None else transl.to(pt)
+                return R, t
+
+        verts, frames, joints = self.layer.pose(rot, batch, vertex_ids, world=world)
         return ModelOutput(vertices=verts, joints=joints, joint_frames=frames)
 
     def right_wrist_frame(self, output: ModelOutput):

@@ -256,6 +256,8 @@ def save_grasp_prior(prior: GrabNetPrior, path, **meta) -> None:
             "latent_dim": prior.latent_dim,
             "n_points": len(prior.point_ids),
             "refine_iters": prior.refine.n_iters,
+            "coarse_neurons": prior.coarse.dec_pose.in_features,
+            "refine_neurons": prior.refine.out_p.in_features,
             # float16 weights halve the file (the package budget); loading restores float32
             "coarse": _half(prior.coarse.state_dict()),
             "refine": _half(prior.refine.state_dict()),
@@ -287,8 +289,10 @@ def load_grasp_prior(path, hand) -> GrabNetPrior:
             f"{path} was trained for a hand with {data['n_joints'] - 1} finger joints; this "
             f"hand model has {hand.num_joints}"
         )
-    coarse = CoarseNet(data["n_bps"], data["n_joints"], data["latent_dim"])
-    refine = RefineNet(data["n_points"], data["n_joints"], n_iters=data["refine_iters"])
+    # files written before the widths were stored used 512 units
+    widths = data.get("coarse_neurons", 512), data.get("refine_neurons", 512)
+    coarse = CoarseNet(data["n_bps"], data["n_joints"], data["latent_dim"], n_neurons=widths[0])
+    refine = RefineNet(data["n_points"], data["n_joints"], widths[1], n_iters=data["refine_iters"])
     coarse.load_state_dict(_full(data["coarse"]))
     refine.load_state_dict(_full(data["refine"]))
     prior = GrabNetPrior(hand, data["basis"], coarse, refine, data["point_ids"])

@@ -66,18 +66,29 @@ def synthesize_dataset(hand, cfg: GraspPriorTraining, log=print) -> dict:
 @dataclass
 class GraspNetTraining:
     seed: int = 0
-    n_bps: int = 1024  # anny default: a 1,024-point basis (GrabNet: 4,096)
-    n_points: int = 778  # hand points RefineNet reads (MANO's vertex count)
+    # sized for the 2-core CPU budget of 50 ms per 500 decodes (GrabNet: 4,096 basis points,
+    # 778 hand points, 512 units, 3 refinements)
+    n_bps: int = 512
+    n_points: int = 256  # hand points RefineNet reads
+    coarse_neurons: int = 512
+    refine_neurons: int = 256
+    refine_iters: int = 2  # RefineNet passes in training (each pass has its loss)
+    decode_refine_iters: int = 1  # passes the shipped prior runs (the 50 ms budget)
     latent_dim: int = 16
     epochs_coarse: int = 40
-    epochs_refine: int = 8
+    epochs_refine: int = 20
     batch: int = 128
     kl_weight: float = 5e-3
-    alpha_jitter_deg: float = 15.0
-    # hand points inside the object: sum of depths (cm) over the RefineNet points
-    # 0.02 / 0.1 cut penetration to 4.3 / 2.2 mm but turned the hand away (direction error
-    # 152 / 93 deg), so it is off
-    penetration_weight: float = 0.0
+    # approach rotations jittered per axis in training, so that nearby alphas decode grasps
+    # too (the cVAE's latent absorbs the jitter: 15 deg gave a 12-13 deg direction error)
+    alpha_jitter_deg: float = 5.0
+    # RefineNet only, on every hand vertex: depth inside the object (cm, summed over the
+    # vertices), and the distance to the surface (cm, mean) of the vertices that touch it in
+    # the training grasp. On CoarseNet a penetration loss turned the hand away from the
+    # object (session 2: direction error 93-152 deg), so CoarseNet has none.
+    penetration_weight: float = 0.05
+    contact_weight: float = 1.0
+    contact_m: float = 0.003
 
 
 def _random_rotations(n: int, deg: float, gen: torch.Generator) -> torch.Tensor:
@@ -97,8 +108,13 @@ def make_grasp_prior(hand, cfg: GraspNetTraining):
         rest = hand(torch.zeros(1, hand.num_joints, 3), torch.eye(3)[None], torch.zeros(1, 3))
     ids = np.sort(farthest_point_sampling(rest.vertices[0].numpy(), cfg.n_points))
     n_joints = hand.num_joints + 1
-    coarse = CoarseNet(cfg.n_bps, n_joints, cfg.latent_dim)
-    refine = RefineNet(cfg.n_points, n_joints)
+    coarse = CoarseNet(cfg.n_bps, n_joints, cfg.latent_dim, n_neurons=cfg.coarse_neurons)
+    refine = RefineNet(cfg.n_points, n_joints, n_neurons=cfg.refine_neurons,
+                       n_iters=cfg.decode_refine_iters)  # fmt: skip
+    # RefineNet starts as the identity: its corrections grow from zero
+    for layer in (refine.out_p, refine.out_t):
+        torch.nn.init.zeros_(layer.weight)
+        torch.nn.init.zeros_(layer.bias)
     return GrabNetPrior(hand, basis, coarse, refine, torch.as_tensor(ids))
 
 
@@ -140,11 +156,8 @@ def train_grasp_networks(prior, data: dict, codes: list, cfg: GraspNetTraining, 
             rot_p, t_p = prior.coarse.decode(z, bps)
             verts = prior._pose_hand(rot_p, t_p, ids).vertices
             rec = (verts - target).abs().sum(-1).mean() * 100  # cm
-            h2o = codes_distance(codes, data["object"][idx], verts @ A.transpose(1, 2))
-            pen = torch.relu(-h2o).sum(-1).mean() * 100
             kl = 0.5 * (mu.square() + std.square() - 2 * std.clamp_min(1e-6).log() - 1).sum(-1)
             loss = rec + cfg.kl_weight * kl.mean() + (rot_p - rot).square().mean()
-            loss = loss + cfg.penetration_weight * pen
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -158,31 +171,40 @@ def train_grasp_networks(prior, data: dict, codes: list, cfg: GraspNetTraining, 
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.epochs_refine)
     prior.refine.train()
     for epoch in range(cfg.epochs_refine):
-        perm, total = torch.randperm(n, generator=gen), 0.0
+        perm, total, rec_total = torch.randperm(n, generator=gen), 0.0, 0.0
         for i in range(0, n - 1, cfg.batch):
             idx = perm[i : i + cfg.batch]
             A, rot, t_c, bps, target = batch_targets(idx)
+            objects = data["object"][idx]
             with torch.no_grad():  # start from what CoarseNet decodes near this grasp
                 mu, std = prior.coarse.encode(bps, rot[:, 0], t_c)
                 rot_cur, tr = prior.coarse.decode(mu + std * torch.randn_like(std), bps)
+                full = prior._pose_hand(rot, t_c).vertices
+                touching = codes_distance(codes, objects, full @ A.transpose(1, 2)) < cfg.contact_m
             pose6d, loss = rotmat_to_rot6d(rot_cur).flatten(1), 0.0
-            for _ in range(prior.refine.n_iters):
+            for _ in range(cfg.refine_iters):
                 pts = prior._pose_hand(rot_cur, tr, ids).vertices
-                h2o = codes_distance(codes, data["object"][idx], pts @ A.transpose(1, 2))
+                h2o = codes_distance(codes, objects, pts @ A.transpose(1, 2))
                 pose6d, tr = prior.refine.step(h2o, pose6d, tr)
                 rot_cur = rot6d_to_rotmat(pose6d.reshape(len(idx), -1, 6))
-                verts = prior._pose_hand(rot_cur, tr, ids).vertices
-                h2o = codes_distance(codes, data["object"][idx], verts @ A.transpose(1, 2))
-                pen = torch.relu(-h2o).sum(-1).mean() * 100
-                loss = loss + (verts - target).abs().sum(-1).mean() * 100
-                loss = loss + cfg.penetration_weight * pen
+                verts = prior._pose_hand(rot_cur, tr).vertices
+                sd = codes_distance(codes, objects, verts @ A.transpose(1, 2))
+                rec = (verts[:, ids] - target).abs().sum(-1).mean() * 100
+                pen = torch.relu(-sd).sum(-1).mean() * 100
+                touch = (sd.abs() * touching).sum(-1) / touching.sum(-1).clamp_min(1)
+                loss = loss + rec + cfg.penetration_weight * pen
+                loss = loss + cfg.contact_weight * touch.mean() * 100
+                rec_total += float(rec.detach()) * len(idx) / cfg.refine_iters
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += float(loss.detach()) / prior.refine.n_iters * len(idx)
+            total += float(loss.detach()) / cfg.refine_iters * len(idx)
         sched.step()
-        if epoch % 2 == 0 or epoch == cfg.epochs_refine - 1:
-            log(f"  RefineNet epoch {epoch}: vertex error {total / n:.2f} cm")
+        if epoch % 4 == 0 or epoch == cfg.epochs_refine - 1:
+            log(
+                f"  RefineNet epoch {epoch}: loss {total / n:.2f}, vertex error "
+                f"{rec_total / n:.2f} cm"
+            )
     prior.refine.eval()
     return prior
 

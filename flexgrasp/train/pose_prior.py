@@ -46,9 +46,17 @@ class PosePriorTraining:
     latent_dim: int = 32
     num_neurons: int = 512
     kl_weight: float = 0.01
-    # optional: weight of squared intrusions (m^2) of decoded prior samples (slow; off)
-    penetration_weight: float = 0.0
     vae_epochs: int = 300
+    # penalties on poses decoded from N(0, I) (what the search and the users sample), every
+    # ``sample_every`` steps from epoch ``sample_from_epoch`` on: squared intrusions (m^2)
+    # into inner capsules, and the squared distance (m^2) of the centre of mass outside the
+    # support polygon once the pose-ground prior orients the body on the floor
+    penetration_weight: float = 0.0
+    balance_weight: float = 0.0
+    balance_margin_m: float = 0.02  # the centre of mass this far inside the support polygon
+    sample_batch: int = 128
+    sample_every: int = 4
+    sample_from_epoch: int = 0
     # optional: prior samples the pose-ground prior also learns to rest (round 2; off)
     augment_samples: int = 0
     pgp_hidden: int = 64
@@ -120,21 +128,29 @@ def split(n: int, holdout: float, seed: int) -> tuple[torch.Tensor, torch.Tensor
 
 
 def train_pose_vae(
-    poses: torch.Tensor, body, cfg: PosePriorTraining, checks: PoseChecks | None = None, log=print
+    poses: torch.Tensor,
+    body,
+    cfg: PosePriorTraining,
+    checks: PoseChecks | None = None,
+    log=print,
+    pose_ground: PoseGroundMLP | None = None,
 ) -> PoseVAE:
-    """Box-output VAE over anny's body joints: rotation-matrix reconstruction + KL, and a
-    self-penetration penalty on poses decoded from N(0, I) (so that sampling stays clean)."""
+    """Box-output VAE over anny's body joints: rotation-matrix reconstruction + KL, and
+    penalties on poses decoded from N(0, I): self-penetration and, with ``pose_ground`` (the
+    frozen pose-ground prior), balance on the floor (so that sampling stays plausible)."""
     torch.manual_seed(cfg.seed)
     model = PoseVAE(body.body_joint_names, cfg.latent_dim, cfg.num_neurons, "box", body.limits)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3, weight_decay=1e-5)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.vae_epochs)
     target = roma.rotvec_to_rotmat(poses)
     gen = torch.Generator().manual_seed(cfg.seed)
+    penalize = checks is not None and (cfg.penetration_weight > 0 or (
+        cfg.balance_weight > 0 and pose_ground is not None))  # fmt: skip
     model.train()
     step = 0
     for epoch in range(cfg.vae_epochs):
         perm = torch.randperm(len(poses), generator=gen)
-        total = 0.0
+        total, sample_pen, sample_bal, sample_steps = 0.0, 0.0, 0.0, 0
         for i in range(0, len(poses), 256):
             idx = perm[i : i + 256]
             if len(idx) < 2:
@@ -144,19 +160,55 @@ def train_pose_vae(
             kl = 0.5 * (mu.square() + std.square() - 2 * std.clamp_min(1e-6).log() - 1).sum(-1)
             loss = rec + cfg.kl_weight * kl.mean()
             step += 1
-            if checks is not None and cfg.penetration_weight > 0 and step % 4 == 0:
-                z = torch.randn(128, cfg.latent_dim, generator=gen)
-                out = body(model.decode(z), vertex_ids=checks.vertex_ids)
-                pen = checks.self_penetration_penalty(out.vertices, out.joints).mean()
-                loss = loss + cfg.penetration_weight * pen
+            if penalize and epoch >= cfg.sample_from_epoch and step % cfg.sample_every == 0:
+                z = torch.randn(cfg.sample_batch, cfg.latent_dim, generator=gen)
+                pen, bal = sample_penalties(model.decode(z), body, checks, pose_ground,
+                                            cfg.balance_margin_m)  # fmt: skip
+                loss = loss + cfg.penetration_weight * pen.mean()
+                if pose_ground is not None:
+                    loss = loss + cfg.balance_weight * bal.mean()
+                sample_pen += float(pen.detach().mean())
+                sample_bal += float(bal.detach().sqrt().mean())
+                sample_steps += 1
             opt.zero_grad()
             loss.backward()
             opt.step()
             total += float(loss.detach()) * len(idx)
         sched.step()
         if epoch % 25 == 0 or epoch == cfg.vae_epochs - 1:
-            log(f"  VAE epoch {epoch}: loss {total / len(poses):.4f}")
+            extra = ""
+            if sample_steps:
+                extra = (f", samples: intrusion {sample_pen / sample_steps:.2e} m^2, "
+                         f"support deficit {100 * sample_bal / sample_steps:.2f} cm")  # fmt: skip
+            log(f"  VAE epoch {epoch}: loss {total / len(poses):.4f}{extra}")
     return model.eval().requires_grad_(False)
+
+
+def sample_penalties(
+    pose: torch.Tensor,
+    body,
+    checks: PoseChecks,
+    pose_ground: PoseGroundMLP | None,
+    balance_margin_m: float = 0.02,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """pose (B, J, 3) -> (B,) squared intrusions (m^2) and (B,) squared support deficit (m^2,
+    zeros without ``pose_ground``), differentiable w.r.t. the pose."""
+    from flexgrasp.models.pose_checks import support_deficit
+    from flexgrasp.priors.base import ground_orientation
+
+    orient = None
+    if pose_ground is not None:
+        g = pose_ground(pose)
+        orient = ground_orientation(g.pitch, g.roll)
+    out = body(pose, global_orient=orient, vertex_ids=checks.vertex_ids)
+    points = out.vertices
+    pen = checks.self_penetration_penalty(points, out.joints)
+    if pose_ground is None:
+        return pen, torch.zeros_like(pen)
+    com = checks.linear_com(points)
+    floor = points[..., 2].amin(1, keepdim=True)
+    points = torch.cat([points[..., :2], points[..., 2:] - floor[..., None]], -1)
+    return pen, support_deficit(points, com, margin_m=balance_margin_m).square()
 
 
 def train_pose_ground(
@@ -240,11 +292,11 @@ def train_pose_prior(
         corpus = build_corpus(body, cfg, log, checks)
     train_idx, test_idx = split(len(corpus["pose"]), cfg.holdout, cfg.seed)
     log(f"corpus: {len(corpus['pose'])} poses ({len(test_idx)} held out)")
-    log("training the pose VAE")
-    vae = train_pose_vae(corpus["pose"][train_idx], body, cfg, checks, log)
     log("training the pose-ground prior")
     train = {k: corpus[k][train_idx] for k in ("pose", "pitch", "roll", "height")}
     pgp = train_pose_ground(train["pose"], train["pitch"], train["roll"], train["height"], cfg, log)
+    log("training the pose VAE")
+    vae = train_pose_vae(corpus["pose"][train_idx], body, cfg, checks, log, pose_ground=pgp)
     if cfg.augment_samples:
         log(f"resting {cfg.augment_samples} prior samples on the floor; pose-ground round 2")
         extra = rest_prior_samples(vae, pgp, checks, cfg.augment_samples, cfg.seed)
