@@ -122,3 +122,18 @@ def test_fused_kernel_matches_torch_reference():
     )
     assert float(v[1] - v[0]) == pytest.approx(0.5, abs=1e-5)
     assert torch.allclose(g[1], torch.tensor([1.0, g[0, 1], g[0, 2]]))
+
+
+def test_warp_keeps_stdout_clean():
+    """Warp's banner and module-load lines must not reach the user's stdout (JSON output)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import torch\n"
+        "from flexgrasp.geometry.sdf import SDFGrid\n"
+        "g = SDFGrid(torch.zeros(4, 4, 4), [0.0, 0.0, 0.0], 0.1)\n"
+        "print(float(g(torch.full((1, 3), 0.15))[0]))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "0.0"

@@ -17,13 +17,24 @@ import functools
 import torch
 
 
+def quiet_warp() -> None:
+    """Warp prints its banner and every module load to stdout at its default log level;
+    keep them (and only them) out of the user's output."""
+    try:
+        import warp as wp
+
+        wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
+    except Exception:  # noqa: BLE001 - no Warp: nothing to silence
+        pass
+
+
 @functools.cache
 def _kernel():
     """The compiled kernel, or None when Warp cannot be used here."""
     try:
+        quiet_warp()
         import warp as wp
 
-        wp.config.quiet = True
         wp.init()
     except Exception:  # noqa: BLE001 - any failure means: use the torch path
         return None

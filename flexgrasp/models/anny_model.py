@@ -75,6 +75,9 @@ _HAND_BONES = set(ANNY_HAND_JOINTS) | {"wrist.R"}
 
 @functools.lru_cache(maxsize=4)
 def _load_anny(rig: str, topology: str):
+    from flexgrasp.geometry.warp_kernels import quiet_warp
+
+    quiet_warp()  # anny skins with Warp, whose banner and module loads would go to stdout
     import anny
 
     return anny.Anny(rig=rig, topology=topology, pose_parameterization="local-bone").to(
