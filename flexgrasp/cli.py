@@ -207,17 +207,31 @@ def train_pose_prior_cmd(
     pgp_epochs: int = typer.Option(600, help="Epochs of the pose-ground prior."),
     mocap: bool = typer.Option(True, help="Add the retargeted DeepMimic clips."),
     corpus: Path | None = typer.Option(None, help="Reuse a corpus file instead of building."),
-    penetration_weight: float = typer.Option(
-        0.0, help="VAE penalty on self-penetration of decoded N(0, I) samples (e.g. 1e4)."
+    kl_weight: float | None = typer.Option(None, help="Weight of the VAE's KL term."),
+    penetration_weight: float | None = typer.Option(
+        None, help="VAE penalty on self-penetration (m^2) of decoded N(0, I) samples."
+    ),
+    balance_weight: float | None = typer.Option(
+        None, help="VAE penalty on imbalance (m^2) of decoded N(0, I) samples."
+    ),
+    balance_margin: float | None = typer.Option(
+        None, help="Centre of mass this far (m) inside the support polygon."
+    ),
+    sample_from_epoch: int | None = typer.Option(
+        None, help="First VAE epoch with the sample penalties."
     ),
 ) -> None:
-    """Build the anny pose corpus and train the pose VAE and the pose-ground prior."""
+    """Build the anny pose corpus and train the pose VAE and the pose-ground prior (options
+    left out keep the settings of the shipped priors)."""
     from flexgrasp.models.anny_model import AnnyBody
     from flexgrasp.train.pose_prior import DATA_DIR, PosePriorTraining, train_pose_prior
 
+    given = {"kl_weight": kl_weight, "penetration_weight": penetration_weight,
+             "balance_weight": balance_weight, "balance_margin_m": balance_margin,
+             "sample_from_epoch": sample_from_epoch}  # fmt: skip
     cfg = PosePriorTraining(
         seed=seed, per_family=per_family, vae_epochs=vae_epochs, pgp_epochs=pgp_epochs,
-        use_mocap=mocap, penetration_weight=penetration_weight,
+        use_mocap=mocap, **{k: v for k, v in given.items() if v is not None},
     )  # fmt: skip
     paths = train_pose_prior(AnnyBody(), cfg, out or DATA_DIR, log=console.print,
                              corpus_path=corpus)  # fmt: skip

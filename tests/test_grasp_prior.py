@@ -132,3 +132,41 @@ def test_new_refinenet_starts_as_the_identity(anny_hand):
     h2o, pose6d, transl = (torch.randn(4, n, generator=gen) for n in (32, 120, 3))
     p, t = prior.refine.step(h2o, pose6d, transl)
     assert torch.equal(p, pose6d) and torch.equal(t, transl)
+
+
+def test_grasp_prior_training_is_reproducible(anny_hand, tmp_path):
+    """Same seed, same weights, whatever the process did with the global RNG before."""
+    from flexgrasp.train.grasp_prior import (
+        GraspNetTraining,
+        GraspPriorTraining,
+        synthesize_dataset,
+        train_grasp_prior,
+    )
+    from flexgrasp.train.grasp_synthesis import GraspSynthesis
+
+    data = synthesize_dataset(anny_hand, GraspPriorTraining(
+        objects=["spheresmall"], per_object=6, batch=6,
+        synthesis=GraspSynthesis(iters=3, max_penetration_m=1.0, max_approach_deg=180.0,
+                                 contact_m=1.0)), log=lambda *_: None)  # fmt: skip
+    assert len(data["object"]) == 6
+    torch.save(data, tmp_path / "grasps.pt")
+    nets = GraspNetTraining(n_bps=32, n_points=16, coarse_neurons=16, refine_neurons=16,
+                            epochs_coarse=1, epochs_refine=1, batch=4)  # fmt: skip
+    paths = []
+    for run in ("a", "b"):
+        torch.rand(int(run == "b") + 1)  # different global RNG use before each run
+        paths.append(
+            train_grasp_prior(
+                anny_hand,
+                GraspPriorTraining(),
+                nets,
+                tmp_path / run,
+                log=lambda *_: None,
+                grasps_path=tmp_path / "grasps.pt",
+            )
+        )
+    a, b = (torch.load(p, weights_only=False) for p in paths)
+    for part in ("coarse", "refine"):
+        for key, value in a[part].items():
+            assert torch.equal(value, b[part][key]), (part, key)
+    assert a["refine_iters"] == 1 and a["meta"]["settings"]["networks"]["refine_iters"] == 2

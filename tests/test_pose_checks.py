@@ -104,10 +104,3 @@ def test_support_deficit_measures_the_distance_outside_the_polygon():
     assert float(support_deficit(square[None], near_edge)) == 0.0
     assert float(support_deficit(square[None], near_edge, margin_m=0.05)) == pytest.approx(0.04)
 
-
-def test_linear_com_follows_the_volume_centroid(anny_body, pose_checks):
-    gen = torch.Generator().manual_seed(1)
-    pose = anny_body.limits.sample(32, gen) * 0.5
-    points, _, com = pose_checks.pose(pose)
-    err = (pose_checks.linear_com(points) - com).norm(dim=-1)
-    assert float(err.max()) < 0.03

@@ -194,28 +194,6 @@ class PoseChecks:
                 outs.append((out.vertices[:, self.vertex_ids], out.joints, com))
         return tuple(torch.cat(x) for x in zip(*outs, strict=True))
 
-    def linear_com(self, points: torch.Tensor) -> torch.Tensor:
-        """points (B, K, 3) posed checked vertices -> (B, 3) centre of mass as a fixed
-        weighted mean of them (weights sum to one, fitted by ridge least squares to the
-        volume centroid of 512 poses drawn within the joint limits; ~1 cm error, ~500x
-        cheaper than the volume centroid, for training losses)."""
-        w = self.__dict__.get("_com_weights")
-        if w is None:
-            gen = torch.Generator().manual_seed(0)
-            pose = self.body.limits.sample(512, gen) * 0.5
-            pts, _, com = self.pose(pose)
-            k = pts.shape[1]
-            P = pts.double().permute(0, 2, 1).reshape(-1, k)  # (3B, K)
-            c = com.double().reshape(-1)
-            uniform = torch.full((k,), 1.0 / k, dtype=torch.float64)
-            lam = 1e-2 * float(P.square().sum()) / k
-            # ridge towards uniform weights: (P^T P + lam I) w = P^T c + lam uniform
-            A = P.T @ P + lam * torch.eye(k, dtype=torch.float64)
-            w = torch.linalg.solve(A, P.T @ c + lam * uniform)
-            w = (w / w.sum()).float()
-            self.__dict__["_com_weights"] = w
-        return torch.einsum("k,bkd->bd", w.to(points), points)
-
     def contact_parts(self, contact_mask: np.ndarray) -> set[str]:
         return {self.part_labels[p] for p in np.unique(self.parts[contact_mask])}
 

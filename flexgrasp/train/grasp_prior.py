@@ -108,6 +108,7 @@ def make_grasp_prior(hand, cfg: GraspNetTraining):
         rest = hand(torch.zeros(1, hand.num_joints, 3), torch.eye(3)[None], torch.zeros(1, 3))
     ids = np.sort(farthest_point_sampling(rest.vertices[0].numpy(), cfg.n_points))
     n_joints = hand.num_joints + 1
+    torch.manual_seed(cfg.seed)  # the initial weights, whatever ran before in this process
     coarse = CoarseNet(cfg.n_bps, n_joints, cfg.latent_dim, n_neurons=cfg.coarse_neurons)
     refine = RefineNet(cfg.n_points, n_joints, n_neurons=cfg.refine_neurons,
                        n_iters=cfg.decode_refine_iters)  # fmt: skip

@@ -45,18 +45,20 @@ class PosePriorTraining:
     retarget_iters: int = 300
     latent_dim: int = 32
     num_neurons: int = 512
-    kl_weight: float = 0.01
+    # 0.1: samples of N(0, I) blend the families less (balanced 47 -> 65 %; reconstruction 4.0
+    # -> 6.4 deg per joint); 1.0 gained 2 points more for 12 deg
+    kl_weight: float = 0.1
     vae_epochs: int = 300
     # penalties on poses decoded from N(0, I) (what the search and the users sample), every
     # ``sample_every`` steps from epoch ``sample_from_epoch`` on: squared intrusions (m^2)
     # into inner capsules, and the squared distance (m^2) of the centre of mass outside the
     # support polygon once the pose-ground prior orients the body on the floor
-    penetration_weight: float = 0.0
+    penetration_weight: float = 1e4
     balance_weight: float = 0.0
     balance_margin_m: float = 0.02  # the centre of mass this far inside the support polygon
-    sample_batch: int = 128
+    sample_batch: int = 64
     sample_every: int = 4
-    sample_from_epoch: int = 0
+    sample_from_epoch: int = 150
     # optional: prior samples the pose-ground prior also learns to rest (round 2; off)
     augment_samples: int = 0
     pgp_hidden: int = 64
@@ -191,24 +193,34 @@ def sample_penalties(
     pose_ground: PoseGroundMLP | None,
     balance_margin_m: float = 0.02,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """pose (B, J, 3) -> (B,) squared intrusions (m^2) and (B,) squared support deficit (m^2,
-    zeros without ``pose_ground``), differentiable w.r.t. the pose."""
-    from flexgrasp.models.pose_checks import support_deficit
+    """pose (B, J, 3) -> (B,) squared intrusions (m^2) and (B,) balance penalty (m^2, zeros
+    without ``pose_ground``), differentiable w.r.t. the pose. Balance, with the body oriented
+    by the pose-ground prior and on the floor: the squared distance of the centre of mass
+    (the true volume centroid: a cheaper linear stand-in was gamed by the decoder) outside
+    the support polygon shrunk by ``balance_margin_m``, plus the squared height by which
+    vertices other than the legs' come within 3 cm of the floor (else samples learn to
+    sit and lie, whose wide support is no grasping posture)."""
+    from flexgrasp.models.pose_checks import support_deficit, volume_centroid
     from flexgrasp.priors.base import ground_orientation
 
     orient = None
     if pose_ground is not None:
         g = pose_ground(pose)
         orient = ground_orientation(g.pitch, g.roll)
-    out = body(pose, global_orient=orient, vertex_ids=checks.vertex_ids)
-    points = out.vertices
+    out = body(pose, global_orient=orient)
+    points = out.vertices[:, checks.vertex_ids]
     pen = checks.self_penetration_penalty(points, out.joints)
     if pose_ground is None:
         return pen, torch.zeros_like(pen)
-    com = checks.linear_com(points)
+    com = volume_centroid(out.vertices, checks.faces)
     floor = points[..., 2].amin(1, keepdim=True)
-    points = torch.cat([points[..., :2], points[..., 2:] - floor[..., None]], -1)
-    return pen, support_deficit(points, com, margin_m=balance_margin_m).square()
+    height = points[..., 2] - floor
+    points = torch.cat([points[..., :2], height[..., None]], -1)
+    deficit = support_deficit(points, com, margin_m=balance_margin_m)
+    legs = [checks.part_labels.index(f"{p}.{s}") for p in ("foot", "shank", "thigh") for s in "LR"]
+    other = torch.as_tensor(~np.isin(checks.parts, legs))
+    lift = torch.relu(0.03 - height[:, other]).amax(1)
+    return pen, deficit.square() + lift.square()
 
 
 def train_pose_ground(
