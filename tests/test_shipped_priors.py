@@ -72,5 +72,5 @@ def test_grasp_prior_follows_alpha_on_held_out_objects(anny_hand, name):
     assert float(err.median()) < 20.0
     sd = ExactSDF([mesh], 0.0).query(g.vertices.reshape(-1, 3).numpy())[0].reshape(8, -1)
     assert (sd.min(1) < 0.005).mean() >= 0.75  # most grasps touch the object
-    # and do not pass through it (the shipped prior sinks ~1 cm on average: issue 3 is open)
-    assert np.median(-sd.min(1)) < 0.02
+    # and do not pass through it (held-out mean depth of the shipped prior: ~2.4 mm)
+    assert np.median(-sd.min(1)) < 0.008

@@ -84,22 +84,37 @@ def pitch_roll_from_up(up_body: torch.Tensor) -> tuple[torch.Tensor, torch.Tenso
     return pitch, roll
 
 
-@dataclass
 class Grasp:
     """A right-hand grasp in the object's frame (metres, radians).
 
-    hand_pose: (B, Jh, 3) finger joints, axis-angle in the hand model's joint frames;
+    hand_pose: (B, Jh, 3) finger joints, axis-angle in the hand model's joint frames (derived
+    from ``hand_rotmat`` on first use when not given: the search reads matrices only);
     global_orient: (B, 3, 3) world rotation of the hand's wrist frame;
     transl: (B, 3) wrist joint position; vertices: (B, Vh, 3) hand vertices;
     hand_rotmat: (B, Jh, 3, 3) the finger rotations as matrices, where the prior has them
     (models take them as they are: cheaper and smoother to differentiate than axis-angle).
     """
 
-    hand_pose: torch.Tensor
-    global_orient: torch.Tensor
-    transl: torch.Tensor
-    vertices: torch.Tensor
-    hand_rotmat: torch.Tensor | None = None
+    def __init__(
+        self,
+        global_orient: torch.Tensor,
+        transl: torch.Tensor,
+        vertices: torch.Tensor,
+        hand_pose: torch.Tensor | None = None,
+        hand_rotmat: torch.Tensor | None = None,
+    ):
+        if hand_pose is None and hand_rotmat is None:
+            raise ValueError("a Grasp needs hand_pose or hand_rotmat")
+        self.global_orient, self.transl, self.vertices = global_orient, transl, vertices
+        self.hand_rotmat, self._hand_pose = hand_rotmat, hand_pose
+
+    @property
+    def hand_pose(self) -> torch.Tensor:
+        if self._hand_pose is None:
+            import roma
+
+            self._hand_pose = roma.rotmat_to_rotvec(self.hand_rotmat)
+        return self._hand_pose
 
 
 class GraspPrior(ABC, torch.nn.Module):

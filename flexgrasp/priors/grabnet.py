@@ -14,7 +14,6 @@ The 6D layout is the first two columns of each rotation matrix, row-major (3, 2)
 
 from __future__ import annotations
 
-import roma
 import torch
 from torch import nn
 
@@ -242,7 +241,7 @@ class GrabNetPrior(GraspPrior):
         wrist = A @ rot[:, 0]
         wrist_pos = (A @ (transl + self.wrist_offset)[..., None])[..., 0] + code.center
         verts = self.hand(rot[:, 1:], wrist, wrist_pos, vertex_ids=vertex_ids).vertices
-        return Grasp(hand_pose=roma.rotmat_to_rotvec(rot[:, 1:]), global_orient=wrist,
+        return Grasp(global_orient=wrist,
                      transl=wrist_pos, vertices=verts, hand_rotmat=rot[:, 1:])  # fmt: skip
 
 

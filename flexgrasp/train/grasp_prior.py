@@ -89,6 +89,10 @@ class GraspNetTraining:
     penetration_weight: float = 0.05
     contact_weight: float = 1.0
     contact_m: float = 0.003
+    # squared Frobenius error of the wrist rotation, both networks: the anny palm can also be
+    # turned by its metacarpal joints, so vertex losses alone let one run settle on wrists
+    # 21 deg off the training grasps' (the palm then misses the approach by 23 deg)
+    wrist_weight: float = 10.0
 
 
 def _random_rotations(n: int, deg: float, gen: torch.Generator) -> torch.Tensor:
@@ -158,7 +162,9 @@ def train_grasp_networks(prior, data: dict, codes: list, cfg: GraspNetTraining, 
             verts = prior._pose_hand(rot_p, t_p, ids).vertices
             rec = (verts - target).abs().sum(-1).mean() * 100  # cm
             kl = 0.5 * (mu.square() + std.square() - 2 * std.clamp_min(1e-6).log() - 1).sum(-1)
+            wrist = (rot_p[:, 0] - rot[:, 0]).square().sum((-1, -2)).mean()
             loss = rec + cfg.kl_weight * kl.mean() + (rot_p - rot).square().mean()
+            loss = loss + cfg.wrist_weight * wrist
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -193,7 +199,8 @@ def train_grasp_networks(prior, data: dict, codes: list, cfg: GraspNetTraining, 
                 rec = (verts[:, ids] - target).abs().sum(-1).mean() * 100
                 pen = torch.relu(-sd).sum(-1).mean() * 100
                 touch = (sd.abs() * touching).sum(-1) / touching.sum(-1).clamp_min(1)
-                loss = loss + rec + cfg.penetration_weight * pen
+                wrist = (rot_cur[:, 0] - rot[:, 0]).square().sum((-1, -2)).mean()
+                loss = loss + rec + cfg.penetration_weight * pen + cfg.wrist_weight * wrist
                 loss = loss + cfg.contact_weight * touch.mean() * 100
                 rec_total += float(rec.detach()) * len(idx) / cfg.refine_iters
             opt.zero_grad()
