@@ -103,4 +103,3 @@ def test_support_deficit_measures_the_distance_outside_the_polygon():
     near_edge = torch.tensor([[0.5, 0.01, 1.0]])
     assert float(support_deficit(square[None], near_edge)) == 0.0
     assert float(support_deficit(square[None], near_edge, margin_m=0.05)) == pytest.approx(0.04)
-
