@@ -164,10 +164,11 @@ def train_pose_vae(
             step += 1
             if penalize and epoch >= cfg.sample_from_epoch and step % cfg.sample_every == 0:
                 z = torch.randn(cfg.sample_batch, cfg.latent_dim, generator=gen)
+                balance = cfg.balance_weight > 0
                 pen, bal = sample_penalties(model.decode(z), body, checks, pose_ground,
-                                            cfg.balance_margin_m)  # fmt: skip
+                                            cfg.balance_margin_m, balance)  # fmt: skip
                 loss = loss + cfg.penetration_weight * pen.mean()
-                if pose_ground is not None:
+                if pose_ground is not None and balance:
                     loss = loss + cfg.balance_weight * bal.mean()
                 sample_pen += float(pen.detach().mean())
                 sample_bal += float(bal.detach().sqrt().mean())
@@ -180,8 +181,9 @@ def train_pose_vae(
         if epoch % 25 == 0 or epoch == cfg.vae_epochs - 1:
             extra = ""
             if sample_steps:
-                extra = (f", samples: intrusion {sample_pen / sample_steps:.2e} m^2, "
-                         f"support deficit {100 * sample_bal / sample_steps:.2f} cm")  # fmt: skip
+                extra = f", samples: intrusion {sample_pen / sample_steps:.2e} m^2"
+                if cfg.balance_weight > 0:
+                    extra += f", balance deficit {100 * sample_bal / sample_steps:.2f} cm"
             log(f"  VAE epoch {epoch}: loss {total / len(poses):.4f}{extra}")
     return model.eval().requires_grad_(False)
 
@@ -192,6 +194,7 @@ def sample_penalties(
     checks: PoseChecks,
     pose_ground: PoseGroundMLP | None,
     balance_margin_m: float = 0.02,
+    with_balance: bool = True,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """pose (B, J, 3) -> (B,) squared intrusions (m^2) and (B,) balance penalty (m^2, zeros
     without ``pose_ground``), differentiable w.r.t. the pose. Balance, with the body oriented
@@ -199,7 +202,8 @@ def sample_penalties(
     (the true volume centroid: a cheaper linear stand-in was gamed by the decoder) outside
     the support polygon shrunk by ``balance_margin_m``, plus the squared height by which
     vertices other than the legs' come within 3 cm of the floor (else samples learn to
-    sit and lie, whose wide support is no grasping posture)."""
+    sit and lie, whose wide support is no grasping posture). ``with_balance=False`` skips
+    the balance (zeros) but still orients the body, so the intrusions stay the same."""
     from flexgrasp.models.pose_checks import support_deficit, volume_centroid
     from flexgrasp.priors.base import ground_orientation
 
@@ -210,7 +214,7 @@ def sample_penalties(
     out = body(pose, global_orient=orient)
     points = out.vertices[:, checks.vertex_ids]
     pen = checks.self_penetration_penalty(points, out.joints)
-    if pose_ground is None:
+    if pose_ground is None or not with_balance:
         return pen, torch.zeros_like(pen)
     com = volume_centroid(out.vertices, checks.faces)
     floor = points[..., 2].amin(1, keepdim=True)
