@@ -198,6 +198,12 @@ train_app = typer.Typer(help="Rebuild the embedded priors from a seed.", no_args
 app.add_typer(train_app, name="train")
 
 
+def _given(**options) -> dict:
+    """The training options given on the command line (the rest keep the dataclass's
+    defaults, which are the shipped priors' settings)."""
+    return {k: v for k, v in options.items() if v is not None}
+
+
 @train_app.command("pose-prior")
 def train_pose_prior_cmd(
     out: Path | None = typer.Option(None, help="Output folder (default: the package's data)."),
@@ -226,12 +232,11 @@ def train_pose_prior_cmd(
     from flexgrasp.models.anny_model import AnnyBody
     from flexgrasp.train.pose_prior import DATA_DIR, PosePriorTraining, train_pose_prior
 
-    given = {"kl_weight": kl_weight, "penetration_weight": penetration_weight,
-             "balance_weight": balance_weight, "balance_margin_m": balance_margin,
-             "sample_from_epoch": sample_from_epoch}  # fmt: skip
     cfg = PosePriorTraining(
         seed=seed, per_family=per_family, vae_epochs=vae_epochs, pgp_epochs=pgp_epochs,
-        use_mocap=mocap, **{k: v for k, v in given.items() if v is not None},
+        use_mocap=mocap, **_given(kl_weight=kl_weight, penetration_weight=penetration_weight,
+        balance_weight=balance_weight, balance_margin_m=balance_margin,
+        sample_from_epoch=sample_from_epoch),
     )  # fmt: skip
     paths = train_pose_prior(AnnyBody(), cfg, out or DATA_DIR, log=console.print,
                              corpus_path=corpus)  # fmt: skip
@@ -244,17 +249,18 @@ def train_grasp_prior_cmd(
     out: Path | None = typer.Option(None, help="Output folder (default: the package's data)."),
     seed: int = typer.Option(0, help="Random seed of the synthesis and the training."),
     per_object: int = typer.Option(128, help="Grasps attempted per training object."),
-    epochs_coarse: int = typer.Option(40, help="Epochs of CoarseNet."),
-    epochs_refine: int = typer.Option(20, help="Epochs of RefineNet."),
-    penetration_weight: float = typer.Option(
-        0.05, help="RefineNet: weight of the hand-in-object depth (cm, summed over vertices)."
+    epochs_coarse: int | None = typer.Option(None, help="Epochs of CoarseNet."),
+    epochs_refine: int | None = typer.Option(None, help="Epochs of RefineNet."),
+    penetration_weight: float | None = typer.Option(
+        None, help="RefineNet: weight of the hand-in-object depth (cm, summed over vertices)."
     ),
-    contact_weight: float = typer.Option(
-        1.0, help="RefineNet: weight of the training grasp's contacts kept on the surface."
+    contact_weight: float | None = typer.Option(
+        None, help="RefineNet: weight of the training grasp's contacts kept on the surface."
     ),
     grasps: Path | None = typer.Option(None, help="Reuse a synthesized grasp set."),
 ) -> None:
-    """Synthesize anny grasps on the GRAB training objects and train the grasp prior."""
+    """Synthesize anny grasps on the GRAB training objects and train the grasp prior (options
+    left out keep the settings of the shipped prior)."""
     from flexgrasp.models.anny_model import AnnyHand
     from flexgrasp.train.grasp_prior import (
         DATA_DIR,
@@ -265,9 +271,9 @@ def train_grasp_prior_cmd(
 
     path = train_grasp_prior(
         AnnyHand(), GraspPriorTraining(seed=seed, per_object=per_object),
-        GraspNetTraining(seed=seed, epochs_coarse=epochs_coarse, epochs_refine=epochs_refine,
-                         penetration_weight=penetration_weight,
-                         contact_weight=contact_weight),  # fmt: skip
+        GraspNetTraining(seed=seed, **_given(
+            epochs_coarse=epochs_coarse, epochs_refine=epochs_refine,
+            penetration_weight=penetration_weight, contact_weight=contact_weight)),  # fmt: skip
         out or DATA_DIR, log=console.print, grasps_path=grasps,
     )  # fmt: skip
     console.print(f"  grasp prior: {path}")

@@ -120,7 +120,7 @@ class SearchConfig:
     wrist_weight: float = 3.0
     hand_match_vertices: int = 256  # right-hand vertices matched in the search (0: all)
     # RefineNet passes in the last iterations and the result (None: the prior's own number,
-    # anny 2, GrabNet 3)
+    # anny 1, GrabNet 3)
     grasp_refine_iters: int | None = None
     grasp_refine_from_iter: int = 450  # before this, CoarseNet alone (4x cheaper)
     # start: pelvis at U(min, min + radius) from the object, on free floor, facing it +- spread
