@@ -103,3 +103,26 @@ def test_bad_pose_shape_is_a_clear_error(anny_body, anny_hand):
         anny_body(torch.zeros(1, 5, 3))
     with pytest.raises(ValueError, match="hand_pose must be"):
         anny_hand(torch.zeros(1, 3, 3), torch.zeros(1, 3), torch.zeros(1, 3))
+
+
+def test_vertex_sets_do_not_depend_on_the_hash_seed(anny_body):
+    """Two processes with different PYTHONHASHSEED pick the same vertex sets (a set of bone
+    names once ordered the wrist weights' sum, and the seed-0 search differed between runs)."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import hashlib\n"
+        "from flexgrasp.models.anny_model import AnnyBody\n"
+        "s = AnnyBody().vertex_sets\n"
+        "ids = [s.right_hand, s.wrist, s.soles, [s.head_back, s.head_front]]\n"
+        "print(hashlib.sha1(repr([list(map(int, x)) for x in ids]).encode()).hexdigest())\n"
+    )
+    digests = []
+    for seed in ("1", "2"):
+        env = {**os.environ, "PYTHONHASHSEED": seed}
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True, env=env)  # fmt: skip
+        digests.append(out.stdout.strip().splitlines()[-1])
+    assert digests[0] == digests[1]

@@ -70,7 +70,8 @@ ANNY_HAND_JOINTS: list[str] = [
     "metacarpal3.R", "finger4-1.R", "finger4-2.R", "finger4-3.R",
     "metacarpal4.R", "finger5-1.R", "finger5-2.R", "finger5-3.R",
 ]  # fmt: skip
-_HAND_BONES = set(ANNY_HAND_JOINTS) | {"wrist.R"}
+# a list, not a set: the order of the weight sums must not depend on PYTHONHASHSEED
+_HAND_BONES = [*ANNY_HAND_JOINTS, "wrist.R"]
 
 
 @functools.lru_cache(maxsize=4)
