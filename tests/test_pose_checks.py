@@ -103,3 +103,40 @@ def test_support_deficit_measures_the_distance_outside_the_polygon():
     near_edge = torch.tensor([[0.5, 0.01, 1.0]])
     assert float(support_deficit(square[None], near_edge)) == 0.0
     assert float(support_deficit(square[None], near_edge, margin_m=0.05)) == pytest.approx(0.04)
+
+
+def test_support_margin_is_signed():
+    square = np.array([[-0.1, -0.1], [0.1, -0.1], [0.1, 0.1], [-0.1, 0.1]])
+    from flexgrasp.models.pose_checks import support_margin
+
+    assert support_margin(square) == pytest.approx(0.1)
+    assert support_margin(square, np.array([0.15, 0.0])) == pytest.approx(-0.05)
+    assert support_margin(square[:2]) == -np.inf
+
+
+def test_balancing_tilt_stands_a_leaning_slab():
+    """A slab whose centre of mass is 5 cm in front of its foot stands after a small tilt
+    back; with the foot not allowed to touch the floor nothing stands it."""
+    from flexgrasp.models.pose_checks import balancing_tilt, support_margin, tilt_grid
+
+    slab = trimesh.creation.box((0.2, 0.2, 1.6))
+    slab.apply_translation((0.0, 0.0, 0.8))
+    points, _ = trimesh.sample.sample_surface_even(slab, 3000, seed=0)
+    points = np.concatenate([slab.vertices, points])
+    com = np.array([0.15, 0.0, 0.8])
+    assert not com_over_support(com, points[points[:, 2] < 0.02], np.array([0.0, 0.0, 1.0]))
+    tilts, angles = tilt_grid(12.0, 1.0)
+    assert angles[0] == 0 and np.all(np.diff(angles) >= 0)
+    k = balancing_tilt(points, com, np.ones(len(points), bool), tilts, margin_m=0.02)
+    assert 0 < angles[k] <= 8
+    q = (points - com) @ tilts[k].T
+    contact = q[:, 2] <= q[:, 2].min() + 0.02
+    margin = support_margin(q[contact, :2])
+    assert margin > 0.015  # about the 2 cm asked for (half the best margin when less)
+    # every smaller tilt leaves the centre of mass less far inside
+    for j in range(k):
+        qj = (points - com) @ tilts[j].T
+        cj = qj[:, 2] <= qj[:, 2].min() + 0.02
+        assert support_margin(qj[cj, :2]) < margin
+    low = points[:, 2] < 0.3
+    assert balancing_tilt(points, com, ~low, tilts) == -1

@@ -299,3 +299,62 @@ def support_deficit(
             dist = (a + t[:, None] * e - c).norm(dim=-1).min()  # to the polygon's boundary
         out.append(torch.relu((-dist if inside else dist) + margin_m))
     return torch.stack(out)
+
+
+def support_margin(flat_contacts: np.ndarray, point: np.ndarray | None = None) -> float:
+    """Signed distance (m) of ``point`` (2,) (the origin when None) inside the convex hull of
+    the floor contacts (N, 2): > 0 inside, < 0 outside, -inf without a polygon."""
+    if len(flat_contacts) < 3:
+        return -np.inf
+    try:
+        eq = ConvexHull(flat_contacts).equations  # n.x + d <= 0 inside, unit n
+    except QhullError:
+        return -np.inf
+    c = np.zeros(2) if point is None else point
+    return float(-(eq[:, :2] @ c + eq[:, 2]).max())
+
+
+def tilt_grid(max_deg: float, step_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations (G, 3, 3) about x then y by up to ``max_deg`` on a ``step_deg`` grid,
+    and their angles (G,) in degrees, smallest first."""
+    from scipy.spatial.transform import Rotation
+
+    steps = np.arange(-max_deg, max_deg + 1e-9, step_deg)
+    xy = np.stack(np.meshgrid(steps, steps, indexing="ij"), -1).reshape(-1, 2)
+    rots = Rotation.from_euler("xy", xy, degrees=True)
+    angles = np.degrees(rots.magnitude())
+    order = np.argsort(angles, kind="stable")
+    return rots.as_matrix()[order], angles[order]
+
+
+def balancing_tilt(
+    points: np.ndarray,
+    com: np.ndarray,
+    may_touch: np.ndarray,
+    tilts: np.ndarray,
+    band_m: float = 0.02,
+    margin_m: float = 0.02,
+    chunk: int = 32,
+) -> int:
+    """The smallest tilt that stands a body on its feet (or knees): the first of ``tilts``
+    (G, 3, 3) world rotations ordered by angle after which every floor contact (the points
+    within ``band_m`` of the lowest) is one that ``may_touch`` (K,) and the centre of mass lies
+    at least ``margin_m`` inside their support polygon; when no tilt gives that margin, the
+    tilt with the largest positive margin. Returns its index, or -1 when no tilt stands the
+    body.
+
+    points (K, 3), com (3,): a posed body in the world frame, z up.
+    """
+    best, best_k = 0.0, -1
+    for start in range(0, len(tilts), chunk):
+        q = (points - com) @ tilts[start : start + chunk].transpose(0, 2, 1)  # COM at 0
+        z = q[..., 2]
+        contact = z <= z.min(1, keepdims=True) + band_m
+        allowed = ~(contact & ~may_touch).any(1)
+        for k in np.flatnonzero(allowed):
+            margin = support_margin(q[k, contact[k], :2])
+            if margin >= margin_m:
+                return start + int(k)
+            if margin > best:
+                best, best_k = margin, start + int(k)
+    return best_k
