@@ -226,6 +226,9 @@ def train_pose_prior_cmd(
     sample_from_epoch: int | None = typer.Option(
         None, help="First VAE epoch with the sample penalties."
     ),
+    augment_samples: int | None = typer.Option(
+        None, help="VAE samples whose floors the pose-ground prior also learns (0: none)."
+    ),
 ) -> None:
     """Build the anny pose corpus and train the pose VAE and the pose-ground prior (options
     left out keep the settings of the shipped priors)."""
@@ -236,7 +239,7 @@ def train_pose_prior_cmd(
         seed=seed, per_family=per_family, vae_epochs=vae_epochs, pgp_epochs=pgp_epochs,
         use_mocap=mocap, **_given(kl_weight=kl_weight, penetration_weight=penetration_weight,
         balance_weight=balance_weight, balance_margin_m=balance_margin,
-        sample_from_epoch=sample_from_epoch),
+        sample_from_epoch=sample_from_epoch, augment_samples=augment_samples),
     )  # fmt: skip
     paths = train_pose_prior(AnnyBody(), cfg, out or DATA_DIR, log=console.print,
                              corpus_path=corpus)  # fmt: skip

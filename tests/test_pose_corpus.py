@@ -1,6 +1,7 @@
 """The pose corpus generator, the motion retargeting and reproducible training."""
 
 import numpy as np
+import pytest
 import torch
 
 from flexgrasp.train.pose_corpus import FAMILIES, SupportSpec, balance, filter_poses, sample_family
@@ -77,3 +78,26 @@ def test_training_is_reproducible(anny_body, tmp_path):
     ga, gb = PoseGroundMLP.from_file(a["pose_ground"]), PoseGroundMLP.from_file(b["pose_ground"])
     assert torch.equal(ga.fc1.weight, gb.fc1.weight)
     assert va.meta["seed"] == 0 and "corpus_stats" in va.meta
+
+
+def test_prior_samples_get_floors_they_stand_on(anny_body, pose_checks):
+    """Round-2 targets of the pose-ground prior: at the returned pitch and roll, each sample
+    rests stably on its legs without tipping, its centre of mass over the support polygon."""
+    from flexgrasp.models.pose_checks import find_support
+    from flexgrasp.priors.base import ground_orientation
+    from flexgrasp.priors.vposer import PoseVAE
+    from flexgrasp.train.pose_prior import POSE_PRIOR_FILE, balance_prior_samples
+
+    vae = PoseVAE.from_file(POSE_PRIOR_FILE)
+    got = balance_prior_samples(vae, pose_checks, 48, seed=0, log=lambda *_: None)
+    assert 24 <= len(got["pose"]) <= 48 and got["pitch"].shape == (len(got["pose"]),)
+    orient = ground_orientation(got["pitch"], got["roll"])
+    points, _, com = pose_checks.pose(got["pose"], global_orient=orient)
+    legs = {f"{p}.{s}" for p in ("foot", "shank", "thigh") for s in "LR"}
+    for i in range(len(points)):
+        sup, contact = find_support(points[i].double().numpy(), com[i].double().numpy(),
+                                    np.array([0.0, 0.0, -1.0]), max_steps=1)  # fmt: skip
+        assert sup.balanced and sup.up[2] > np.cos(np.deg2rad(0.5))
+        assert pose_checks.contact_parts(contact) <= legs
+        # the pelvis height above the lowest point
+        assert float(got["height"][i]) == pytest.approx(-float(points[i, :, 2].min()), abs=2e-3)

@@ -59,11 +59,12 @@ class PosePriorTraining:
     sample_batch: int = 64
     sample_every: int = 4
     sample_from_epoch: int = 150
-    # prior samples the pose-ground prior also learns to stand (round 2): each at the
-    # smallest tilt (<= augment_max_tilt_deg) from its first prediction that balances it
-    augment_samples: int = 0
-    augment_max_tilt_deg: float = 12.0
-    pgp_hidden: int = 64
+    # VAE samples whose floors (found as the corpus finds its poses', with the centre of
+    # mass 1 cm inside the support) the pose-ground prior also learns in a second round: it
+    # had only seen corpus poses, and 44 % of the samples fell over at its orientation
+    augment_samples: int = 24000
+    augment_margin_m: float = 0.01
+    pgp_hidden: int = 256  # 64 underfits the samples' floors
     pgp_epochs: int = 600
     holdout: float = 0.1
 
@@ -256,74 +257,33 @@ def train_pose_ground(
     return model.eval().requires_grad_(False)
 
 
-def standing_floors(
-    pose: torch.Tensor,
-    pgp: PoseGroundMLP,
-    checks: PoseChecks,
-    max_tilt_deg: float = 12.0,
-    step_deg: float = 1.0,
-    margin_m: float = 0.02,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """For poses (B, J, 3) whose true floor is not known (prior samples blend corpus poses):
-    the floor orientation, near the pose-ground prior's, on which each stands balanced on its
-    legs (:func:`~flexgrasp.models.pose_checks.balancing_tilt`). Returns (B,) bool found,
-    (B,) pitch and roll (radians) and (B,) pelvis height (m); NaN where none was found."""
-    from flexgrasp.models.pose_checks import balancing_tilt, tilt_grid
-    from flexgrasp.priors.base import ground_orientation, pitch_roll_from_up
-
-    tilts, _ = tilt_grid(max_tilt_deg, step_deg)
-    legs = [checks.part_labels.index(f"{p}.{s}") for p in ("foot", "shank", "thigh") for s in "LR"]
-    may_touch = np.isin(checks.parts, legs)
-    with torch.no_grad():
-        g = pgp(pose)
-        orient = ground_orientation(g.pitch, g.roll)
-    points, _, com = checks.pose(pose, global_orient=orient)
-    found = torch.zeros(len(pose), dtype=torch.bool)
-    ups = torch.full((len(pose), 3), float("nan"), dtype=torch.float64)
-    height = torch.full((len(pose),), float("nan"))
-    for k in range(len(pose)):
-        p = points[k].double().numpy()
-        j = balancing_tilt(p, com[k].double().numpy(), may_touch, tilts, margin_m=margin_m)
-        if j < 0:
-            continue
-        found[k] = True
-        # the floor's normal in the body frame: (tilt @ orient)^T z
-        ups[k] = orient[k].double().T @ torch.as_tensor(tilts[j][2])
-        height[k] = -float((p @ tilts[j].T)[:, 2].min())  # tilted about the pelvis
-    pitch, roll = pitch_roll_from_up(ups)
-    return found, pitch.float(), roll.float(), height
-
-
 def balance_prior_samples(
     vae: PoseVAE,
-    pgp: PoseGroundMLP,
     checks: PoseChecks,
     count: int,
     seed: int,
-    max_tilt_deg: float = 12.0,
-    margin_m: float = 0.02,
+    margin_m: float = 0.0,
     log=print,
 ) -> dict[str, torch.Tensor]:
-    """Decode ``count`` prior samples and stand them on the floor (:func:`standing_floors`):
-    (pose, floor) pairs for the pose-ground prior on the poses the search actually visits.
-    Samples that no tilt of at most ``max_tilt_deg`` stands are left out.
+    """Decode ``count`` prior samples and find their floors as the corpus finds its poses'
+    (the ankle strategy's tip, then the stable resting plane; see :func:`build_corpus`): more
+    (pose, floor) pairs for the pose-ground prior, on the poses the search actually visits
+    (their floor is not known otherwise: they blend corpus poses). Samples that pass through
+    themselves or come to rest on other parts than feet, shins and knees are left out.
 
     Returns pose (N, J, 3), pitch, roll (N,) radians, height (N,) metres."""
     gen = torch.Generator().manual_seed(seed + 2)
     parts = {k: [] for k in ("pose", "pitch", "roll", "height")}
-    kept = 0
     for i in range(0, count, 512):
         with torch.no_grad():
             pose = vae.decode(torch.randn(min(512, count - i), vae.latent_dim, generator=gen))
-        found, pitch, roll, height = standing_floors(pose, pgp, checks, max_tilt_deg,
-                                                     margin_m=margin_m)  # fmt: skip
-        for key, x in zip(parts, (pose, pitch, roll, height), strict=True):
-            parts[key].append(x[found])
-        kept += int(found.sum())
-        log(f"  {min(i + 512, count)} samples: {kept} stand after a tilt")
-    if not parts["pose"]:
-        parts["pose"] = [torch.zeros(0, len(vae.joint_names), 3)]
-        parts.update({k: [torch.zeros(0)] for k in ("pitch", "roll", "height")})
+        flat = torch.zeros(len(pose), 2, dtype=torch.bool)  # no ankle turns: keep the sample
+        specs = [ANY_STANCE] * len(pose)
+        pose, orient = balance(checks, pose, flat, specs)
+        acc = filter_poses(checks, pose, specs, orient, balance_margin_m=margin_m)
+        for key in parts:
+            parts[key].append(getattr(acc, key).float())
+        log(f"  {min(i + 512, count)} samples: {sum(len(x) for x in parts['pose'])} stand")
     return {k: torch.cat(v) for k, v in parts.items()}
 
 
@@ -356,9 +316,8 @@ def train_pose_prior(
     vae = train_pose_vae(corpus["pose"][train_idx], body, cfg, checks, log, pose_ground=pgp)
     if cfg.augment_samples:
         log(f"standing {cfg.augment_samples} prior samples on the floor; pose-ground round 2")
-        extra = balance_prior_samples(vae, pgp, checks, cfg.augment_samples, cfg.seed,
-                                      cfg.augment_max_tilt_deg, margin_m=cfg.balance_margin_m,
-                                      log=log)  # fmt: skip
+        extra = balance_prior_samples(vae, checks, cfg.augment_samples, cfg.seed,
+                                      cfg.augment_margin_m, log)  # fmt: skip
         both = {k: torch.cat([train[k].float(), extra[k].float()]) for k in train}
         pgp = train_pose_ground(both["pose"], both["pitch"], both["roll"], both["height"], cfg,
                                 log)  # fmt: skip
