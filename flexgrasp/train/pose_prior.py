@@ -62,7 +62,7 @@ class PosePriorTraining:
     # VAE samples whose floors (found as the corpus finds its poses', with the centre of
     # mass 1 cm inside the support) the pose-ground prior also learns in a second round: it
     # had only seen corpus poses, and 44 % of the samples fell over at its orientation
-    augment_samples: int = 24000
+    augment_samples: int = 48000
     augment_margin_m: float = 0.01
     pgp_hidden: int = 256  # 64 underfits the samples' floors
     pgp_epochs: int = 600
