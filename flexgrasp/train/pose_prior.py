@@ -4,7 +4,8 @@ pose-ground prior on it, reproducibly from one seed.
 Corpus = the posture families of :mod:`flexgrasp.train.pose_corpus` (rejection-sampled and
 balanced) + the DeepMimic clips retargeted to anny (:mod:`flexgrasp.train.deepmimic`), both
 passed through the same self-penetration and support checks. The floor orientation of each
-kept pose (the stable resting plane) is the pose-ground prior's target.
+kept pose (the stable resting plane) is the pose-ground prior's target; a second round adds
+the VAE's own samples, their floors found by the same procedure.
 """
 
 from __future__ import annotations
