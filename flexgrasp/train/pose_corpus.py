@@ -393,3 +393,15 @@ def filter_poses(
         height=torch.tensor(height),
         stats=stats,
     )
+
+
+def stand_on_legs(
+    checks: PoseChecks, pose: torch.Tensor, balance_margin_m: float = 0.0
+) -> Accepted:
+    """Poses with no family of their own (mocap frames, prior samples): tip each by the ankle
+    strategy without turning the ankles, then keep those that rest stably on feet, shins or
+    knees (:func:`balance`, :func:`filter_poses` with :data:`ANY_STANCE`)."""
+    flat = torch.zeros(len(pose), 2, dtype=torch.bool)
+    specs = [ANY_STANCE] * len(pose)
+    pose, orient = balance(checks, pose, flat, specs)
+    return filter_poses(checks, pose, specs, orient, balance_margin_m=balance_margin_m)

@@ -22,11 +22,11 @@ from flexgrasp.models.pose_checks import PoseChecks
 from flexgrasp.priors.pose_ground import PoseGroundMLP
 from flexgrasp.priors.vposer import PoseVAE
 from flexgrasp.train.pose_corpus import (
-    ANY_STANCE,
     FAMILIES,
     balance,
     filter_poses,
     sample_family,
+    stand_on_legs,
 )
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
@@ -112,10 +112,7 @@ def build_corpus(
 
         t0 = time.perf_counter()
         pose = retarget_to_anny(body, deepmimic_kinematics(), cfg.retarget_iters)
-        flat = torch.zeros(len(pose), 2, dtype=torch.bool)
-        specs = [ANY_STANCE] * len(pose)
-        pose, orient = balance(checks, pose, flat, specs)
-        acc = filter_poses(checks, pose, specs, orient)
+        acc = stand_on_legs(checks, pose)
         names.append("mocap")
         add(acc, len(names) - 1)
         stats["mocap"] = {"accepted": len(acc.pose), "candidates": len(pose)}
@@ -266,11 +263,11 @@ def balance_prior_samples(
     margin_m: float = 0.0,
     log=print,
 ) -> dict[str, torch.Tensor]:
-    """Decode ``count`` prior samples and find their floors as the corpus finds its poses'
-    (the ankle strategy's tip, then the stable resting plane; see :func:`build_corpus`): more
-    (pose, floor) pairs for the pose-ground prior, on the poses the search actually visits
-    (their floor is not known otherwise: they blend corpus poses). Samples that pass through
-    themselves or come to rest on other parts than feet, shins and knees are left out.
+    """Decode ``count`` prior samples and find their floors as the corpus finds its mocap
+    poses' (:func:`~flexgrasp.train.pose_corpus.stand_on_legs`): more (pose, floor) pairs for
+    the pose-ground prior, on the poses the search actually visits (their floor is not known
+    otherwise: they blend corpus poses). Samples that pass through themselves or come to rest
+    on other parts than feet, shins and knees are left out.
 
     Returns pose (N, J, 3), pitch, roll (N,) radians, height (N,) metres."""
     gen = torch.Generator().manual_seed(seed + 2)
@@ -278,10 +275,7 @@ def balance_prior_samples(
     for i in range(0, count, 512):
         with torch.no_grad():
             pose = vae.decode(torch.randn(min(512, count - i), vae.latent_dim, generator=gen))
-        flat = torch.zeros(len(pose), 2, dtype=torch.bool)  # no ankle turns: keep the sample
-        specs = [ANY_STANCE] * len(pose)
-        pose, orient = balance(checks, pose, flat, specs)
-        acc = filter_poses(checks, pose, specs, orient, balance_margin_m=margin_m)
+        acc = stand_on_legs(checks, pose, margin_m)
         for key in parts:
             parts[key].append(getattr(acc, key).float())
         log(f"  {min(i + 512, count)} samples: {sum(len(x) for x in parts['pose'])} stand")
