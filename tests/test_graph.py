@@ -42,3 +42,23 @@ def test_many_bodies_match_one_at_a_time():
         l1, g1 = batched_components(edges, keep[b : b + 1])
         assert np.array_equal(g1[0], largest[b])
         assert len(np.unique(l1[0][l1[0] >= 0])) == len(np.unique(labels[b][labels[b] >= 0]))
+
+
+def test_union_find_kernel_matches_scipy():
+    from flexgrasp.geometry.graph import largest_components
+
+    rng = np.random.default_rng(1)
+    edges = np.unique(np.sort(rng.integers(0, 80, (200, 2)), 1), axis=0)
+    edges = edges[edges[:, 0] != edges[:, 1]]
+    for p_removed in (0.05, 0.3, 0.7):
+        keep = rng.random((300, 80)) > p_removed
+        keep[0] = False  # a copy with nothing left
+        _, expected = batched_components(edges, keep)
+        assert np.array_equal(largest_components(edges, keep), expected)
+    # ties between equal components go to the one holding the lowest vertex, in both
+    keep = np.ones((1, 10), dtype=bool)
+    keep[0, 4] = False
+    halves = np.stack([np.r_[0:3, 5:8], np.r_[1:4, 6:9]], 1)
+    _, expected = batched_components(halves, keep[:, :9])
+    assert np.array_equal(largest_components(halves, keep[:, :9]), expected)
+    assert expected[0, :4].all() and not expected[0, 5:].any()

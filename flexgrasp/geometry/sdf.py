@@ -2,10 +2,12 @@
 
 Two fields over the same definition ``sd(p) = d_mesh(p) * sign(p) - margin``:
 
-- :class:`ExactSDF`: exact closest-point distance (libigl AABB tree) with the sign of the
-  generalized winding number, so it stays right on non-watertight, multi-part and
-  thin-walled furniture. Used by the metrics; differentiable through a custom autograd
-  function (the gradient of a distance field is the unit vector from the closest point).
+- :class:`ExactSDF`: exact closest-point distance with the sign of the generalized winding
+  number, so it stays right on non-watertight, multi-part and thin-walled furniture. Its
+  bounding-volume hierarchy is built once (Warp, :class:`~.warp_kernels.MeshBVH`; libigl,
+  which rebuilds its trees on every call, where Warp is not usable). Used by the metrics;
+  differentiable through a custom autograd function (the gradient of a distance field is
+  the unit vector from the closest point).
 - :class:`SDFGrid`: a field sampled once on a voxel grid and read with trilinear
   interpolation (a fused Warp kernel on the CPU): differentiable and fast, for the
   optimizer. ``from_exact`` samples an :class:`ExactSDF` (obstacles) coarse-to-fine: a coarse
@@ -28,7 +30,7 @@ import trimesh
 from scipy.ndimage import distance_transform_edt
 from scipy.spatial import cKDTree
 
-from flexgrasp.geometry.warp_kernels import trilinear_value_grad
+from flexgrasp.geometry.warp_kernels import MeshBVH, mesh_bvh, trilinear_value_grad
 
 
 def _merge(meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh]) -> tuple[np.ndarray, np.ndarray]:
@@ -53,6 +55,7 @@ class ExactSDF:
     ):
         self.vertices, self.faces = _merge(meshes)
         self.margin_m = float(margin_m)
+        self._bvh: MeshBVH | None | bool = False  # False: not built yet
 
     @classmethod
     def from_arrays(cls, vertices: np.ndarray, faces: np.ndarray, margin_m: float = 0.0):
@@ -61,7 +64,18 @@ class ExactSDF:
         sdf.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
         sdf.faces = np.ascontiguousarray(faces, dtype=np.int64)
         sdf.margin_m = float(margin_m)
+        sdf._bvh = False
         return sdf
+
+    def __getstate__(self) -> dict:  # the Warp mesh does not pickle; it is rebuilt on use
+        return {**self.__dict__, "_bvh": False}
+
+    @property
+    def bvh(self) -> MeshBVH | None:
+        """The mesh's prebuilt hierarchy (None: libigl answers the queries)."""
+        if self._bvh is False:
+            self._bvh = mesh_bvh(self.vertices, self.faces)
+        return self._bvh
 
     @property
     def bounds(self) -> np.ndarray:
@@ -76,15 +90,23 @@ class ExactSDF:
     def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """points (N, 3) -> (signed distance (N,) metres, closest surface points (N, 3))."""
         p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        if len(p) == 0:
-            return np.zeros(0), np.zeros((0, 3))
-        # exact unsigned distance; sign from the generalized winding number (> 0.5 inside),
-        # which is robust to holes (igl's combined fast-winding mode loses ~1e-5 m accuracy)
-        dist, _, closest, _ = igl.signed_distance(
-            p, self.vertices, self.faces, sign_type=igl.SIGNED_DISTANCE_TYPE_UNSIGNED
-        )
-        inside = self.winding_number(p) > 0.5
-        sd = np.where(inside, -dist, dist) - self.margin_m
+        sd, closest = np.full(len(p), np.nan), np.full((len(p), 3), np.nan)
+        # a non-finite point has no distance (and would crash libigl's tree walk)
+        ok = np.flatnonzero(np.isfinite(p).all(1))
+        if len(ok) == 0:
+            return sd, closest
+        q = p[ok] if len(ok) < len(p) else p
+        if self.bvh is not None:
+            dist, inside, near = self.bvh.query(q)
+        else:
+            # exact unsigned distance; sign from the generalized winding number (> 0.5
+            # inside), robust to holes (igl's combined fast-winding mode loses ~1e-5 m)
+            dist, _, near, _ = igl.signed_distance(
+                q, self.vertices, self.faces, sign_type=igl.SIGNED_DISTANCE_TYPE_UNSIGNED
+            )
+            inside = self.winding_number(q) > 0.5
+        sd[ok] = np.where(inside, -dist, dist) - self.margin_m
+        closest[ok] = near
         return sd, closest
 
     def value_and_grad(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

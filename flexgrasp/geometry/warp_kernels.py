@@ -1,5 +1,8 @@
 """Fused CPU kernels (NVIDIA Warp, which the anny body model already depends on).
 
+Warp runs a CPU launch on one thread, and releases the GIL while it runs: large launches
+are split into one chunk per core, run side by side (:func:`_launch_split`).
+
 Trilinear reads of a distance lattice at hundreds of thousands of points per step dominate
 the search and the grasp prior (BPS encodings under rotation, hand-to-object distances). In
 torch they take ~40 elementwise passes and 8 gathers over the points; one Warp kernel does
@@ -13,8 +16,13 @@ Warp compiles the kernel once (~2 s) and caches it on disk (``~/.cache/warp``).
 from __future__ import annotations
 
 import functools
+from concurrent.futures import ThreadPoolExecutor
 
+import numpy as np
 import torch
+
+#: below this many points a launch is not split (the threads' overhead would dominate)
+_SPLIT_MIN = 20_000
 
 
 def quiet_warp() -> None:
@@ -29,14 +37,23 @@ def quiet_warp() -> None:
 
 
 @functools.cache
-def _kernel():
-    """The compiled kernel, or None when Warp cannot be used here."""
+def _warp():
+    """The initialized warp module, or None when Warp cannot be used here."""
     try:
         quiet_warp()
         import warp as wp
 
         wp.init()
-    except Exception:  # noqa: BLE001 - any failure means: use the torch path
+    except Exception:  # noqa: BLE001 - any failure means: use the torch / igl path
+        return None
+    return wp
+
+
+@functools.cache
+def _kernel():
+    """The compiled trilinear kernel, or None when Warp cannot be used here."""
+    wp = _warp()
+    if wp is None:
         return None
 
     @wp.kernel
@@ -114,6 +131,26 @@ def warp_available() -> bool:
     return _kernel() is not None
 
 
+@functools.cache
+def _pool(workers: int) -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="flexgrasp-warp")
+
+
+def _launch_split(launch, n: int, min_items: int = _SPLIT_MIN) -> None:
+    """Run ``launch(lo, hi)`` over [0, n) in one chunk per torch thread (side by side: Warp
+    releases the GIL during a CPU launch), or at once below ``min_items`` items (where the
+    threads' overhead would dominate)."""
+    workers = max(1, min(torch.get_num_threads(), 8))
+    if workers == 1 or n < min_items:
+        launch(0, n)
+        return
+    bounds = np.linspace(0, n, workers + 1).astype(int)
+    pool = _pool(workers)
+    futures = [pool.submit(launch, int(bounds[i]), int(bounds[i + 1])) for i in range(workers)]
+    for f in futures:
+        f.result()
+
+
 def trilinear_value_grad(
     values: torch.Tensor, origin: torch.Tensor, voxel: float, points: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor] | None:
@@ -131,18 +168,197 @@ def trilinear_value_grad(
     grad = torch.empty(n, 3, dtype=torch.float32)
     if n == 0:
         return value, grad
-    o = [float(x) for x in origin]
-    wp.launch(
-        kernel,
-        dim=n,
-        inputs=[
-            wp.from_torch(values.contiguous()),
-            wp.from_torch(pts, dtype=wp.vec3),
-            wp.vec3(*o),
-            1.0 / voxel,
-            float(voxel),
-        ],
-        outputs=[wp.from_torch(value), wp.from_torch(grad, dtype=wp.vec3)],
-        device="cpu",
-    )
+    o = wp.vec3(*[float(x) for x in origin])
+    vals = wp.from_torch(values.contiguous())
+
+    def launch(lo: int, hi: int) -> None:
+        wp.launch(
+            kernel,
+            dim=hi - lo,
+            inputs=[vals, wp.from_torch(pts[lo:hi], dtype=wp.vec3), o, 1.0 / voxel, float(voxel)],
+            outputs=[wp.from_torch(value[lo:hi]), wp.from_torch(grad[lo:hi], dtype=wp.vec3)],
+            device="cpu",
+        )
+
+    _launch_split(launch, n)
     return value, grad
+
+
+@functools.cache
+def _mesh_kernel():
+    wp = _warp()
+    if wp is None:
+        return None
+
+    @wp.kernel
+    def closest_point_and_sign(
+        mesh: wp.uint64,
+        pts: wp.array(dtype=wp.vec3),
+        accuracy: float,
+        out_dist: wp.array(dtype=wp.float32),
+        out_inside: wp.array(dtype=wp.int32),
+        out_closest: wp.array(dtype=wp.vec3),
+    ):
+        i = wp.tid()
+        p = pts[i]
+        q = wp.mesh_query_point_sign_winding_number(mesh, p, 1.0e10, accuracy, 0.5)
+        if q.result:
+            c = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
+            out_closest[i] = c
+            out_dist[i] = wp.length(p - c)
+            out_inside[i] = wp.where(q.sign < 0.0, 1, 0)
+        else:  # no face (all degenerate): nothing to be inside of
+            out_closest[i] = p
+            out_dist[i] = 1.0e10
+            out_inside[i] = 0
+
+    return wp, closest_point_and_sign
+
+
+class MeshBVH:
+    """A triangle mesh with its bounding-volume hierarchy, built once (Warp ``wp.Mesh``):
+    exact closest points, and the inside/outside sign from the fast generalized winding
+    number (Barill et al. 2018; robust to holes and several parts). Float32 coordinates.
+
+    A query costs microseconds per point and nothing fixed, where libigl's functions
+    rebuild their trees on every call (tens of ms for 15k faces)."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, accuracy: float = 2.0):
+        compiled = _mesh_kernel()
+        if compiled is None:
+            raise RuntimeError("Warp is not usable here")
+        wp, self._kernel = compiled
+        self._wp = wp
+        self.accuracy = float(accuracy)
+        self._points = wp.array(np.asarray(vertices, dtype=np.float32), dtype=wp.vec3, device="cpu")
+        self._indices = wp.array(
+            np.asarray(faces, dtype=np.int32).reshape(-1), dtype=wp.int32, device="cpu"
+        )
+        self._mesh = wp.Mesh(
+            points=self._points, indices=self._indices, support_winding_number=True
+        )
+
+    def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """points (N, 3) finite -> (unsigned distance (N,), inside (N,) bool, closest (N, 3))."""
+        wp = self._wp
+        p = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3))
+        n = len(p)
+        dist = torch.empty(n, dtype=torch.float32)
+        inside = torch.empty(n, dtype=torch.int32)
+        closest = torch.empty(n, 3, dtype=torch.float32)
+
+        def launch(lo: int, hi: int) -> None:
+            wp.launch(
+                self._kernel,
+                dim=hi - lo,
+                inputs=[self._mesh.id, wp.from_torch(p[lo:hi], dtype=wp.vec3), self.accuracy],
+                outputs=[
+                    wp.from_torch(dist[lo:hi]),
+                    wp.from_torch(inside[lo:hi]),
+                    wp.from_torch(closest[lo:hi], dtype=wp.vec3),
+                ],
+                device="cpu",
+            )
+
+        if n:  # a winding number costs microseconds: worth two threads from 1,000 points
+            _launch_split(launch, n, min_items=1000)
+        return dist.numpy(), inside.numpy().astype(bool), closest.numpy()
+
+
+def mesh_bvh(vertices: np.ndarray, faces: np.ndarray) -> MeshBVH | None:
+    """A :class:`MeshBVH`, or None where Warp cannot be used (callers fall back to libigl)."""
+    if len(faces) == 0 or _mesh_kernel() is None:
+        return None
+    return MeshBVH(vertices, faces)
+
+
+@functools.cache
+def _components_kernel():
+    wp = _warp()
+    if wp is None:
+        return None
+
+    @wp.func
+    def find(parent: wp.array(dtype=wp.int32), base: int, x: int) -> int:
+        r = int(parent[base + x])
+        while r != x:  # path halving
+            parent[base + x] = parent[base + r]
+            x = int(parent[base + x])
+            r = int(parent[base + x])
+        return wp.int32(x)
+
+    @wp.kernel
+    def largest_component(
+        keep: wp.array2d(dtype=wp.int32),
+        edges: wp.array2d(dtype=wp.int32),
+        offset: int,
+        parent: wp.array(dtype=wp.int32),
+        count: wp.array(dtype=wp.int32),
+        out: wp.array2d(dtype=wp.int32),
+    ):
+        b = wp.tid() + offset
+        n = keep.shape[1]
+        base = b * n
+        for v in range(n):
+            parent[base + v] = wp.int32(v)
+            count[base + v] = wp.int32(0)
+        for e in range(edges.shape[0]):
+            u = int(edges[e, 0])
+            w = int(edges[e, 1])
+            if keep[b, u] != 0 and keep[b, w] != 0:
+                ru = int(find(parent, base, u))
+                rw = int(find(parent, base, w))
+                if ru < rw:  # the smaller vertex id is the root: ties resolve by it
+                    parent[base + rw] = wp.int32(ru)
+                elif rw < ru:
+                    parent[base + ru] = wp.int32(rw)
+        for v in range(n):
+            if keep[b, v] != 0:
+                r = int(find(parent, base, v))
+                count[base + r] = count[base + r] + wp.int32(1)
+        # Warp mutates a variable inside a dynamic loop only if a constructor declared it
+        best = int(-1)  # noqa: UP018
+        most = int(0)  # noqa: UP018
+        for v in range(n):  # ascending: among equal sizes the component of the lowest vertex
+            if int(count[base + v]) > most:
+                most = int(count[base + v])
+                best = v
+        for v in range(n):
+            inside = wp.int32(0)
+            if keep[b, v] != 0 and best >= 0:
+                if int(find(parent, base, v)) == best:
+                    inside = wp.int32(1)
+            out[b, v] = inside
+
+    return wp, largest_component
+
+
+def largest_component_mask(edges: np.ndarray, keep: np.ndarray) -> np.ndarray | None:
+    """(B, V) bool: the vertices of each copy's largest connected component of the graph
+    ``edges`` (E, 2) restricted to its kept vertices ``keep`` (B, V) (union-find, one copy per
+    Warp thread; ties go to the component with the lowest vertex id, as in
+    :func:`flexgrasp.geometry.graph.batched_components`). None where Warp is not usable."""
+    compiled = _components_kernel()
+    if compiled is None:
+        return None
+    wp, kernel = compiled
+    keep_t = torch.from_numpy(np.ascontiguousarray(keep, dtype=np.int32))
+    b, n = keep_t.shape
+    edges_w = wp.from_torch(torch.from_numpy(np.ascontiguousarray(edges, dtype=np.int32)))
+    parent = torch.empty(b * n, dtype=torch.int32)
+    count = torch.empty(b * n, dtype=torch.int32)
+    out = torch.empty(b, n, dtype=torch.int32)
+    keep_w, parent_w, count_w, out_w = (wp.from_torch(t) for t in (keep_t, parent, count, out))
+
+    def launch(lo: int, hi: int) -> None:
+        wp.launch(
+            kernel,
+            dim=hi - lo,
+            inputs=[keep_w, edges_w, lo],
+            outputs=[parent_w, count_w, out_w],
+            device="cpu",
+        )
+
+    if b:
+        _launch_split(launch, b, min_items=64)
+    return out.numpy().astype(bool)

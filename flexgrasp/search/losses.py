@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from flexgrasp.geometry.graph import batched_components
+from flexgrasp.geometry.graph import largest_components
 
 
 def hand_match_loss(
@@ -43,8 +43,7 @@ def obstacle_connectivity_loss(
     # a body with no vertex inside is one component: only the others need the graph search
     cut = np.flatnonzero(~keep.all(1))
     if len(cut):
-        _, in_largest = batched_components(edges, keep[cut])
-        discon[cut] = keep[cut] & ~in_largest
+        discon[cut] = keep[cut] & ~largest_components(edges, keep[cut])
     n = sd.shape[1] if num_vertices is None else num_vertices
     return (sd * torch.as_tensor(discon, device=sd.device)).sum(1) / n
 
