@@ -18,7 +18,6 @@ Two fields over the same definition ``sd(p) = d_mesh(p) * sign(p) - margin``:
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Sequence
 
@@ -109,6 +108,15 @@ class ExactSDF:
         closest[ok] = near
         return sd, closest
 
+    def unsigned_distance(self, points: np.ndarray) -> np.ndarray:
+        """points (N, 3) finite -> distance (N,) to the surface itself (no margin, no sign)."""
+        p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        if self.bvh is not None:
+            return self.bvh.distance(p).astype(np.float64)
+        return igl.signed_distance(
+            p, self.vertices, self.faces, sign_type=igl.SIGNED_DISTANCE_TYPE_UNSIGNED
+        )[0]
+
     def value_and_grad(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """points (N, 3) -> (signed distance (N,), gradient (N, 3)): the gradient of a distance
         field is the unit vector from the closest surface point, flipped inside."""
@@ -198,21 +206,33 @@ class SDFGrid(torch.nn.Module):
         coarse_axes = [lo[i] + np.arange(cn[i]) * voxel * coarse_factor for i in range(3)]
         cz, cy, cx = np.meshgrid(coarse_axes[2], coarse_axes[1], coarse_axes[0], indexing="ij")
         coarse = sdf.query(np.stack([cx, cy, cz], -1).reshape(-1, 3))[0].reshape(cz.shape)
-        # upsample, then make the narrow band exact: trilinear interpolation of a 1-Lipschitz
-        # field is off by at most the coarse cell diagonal, so outside it the sign is sure.
+        # upsampled, for the samples far from every surface
         fine = F.interpolate(
             torch.from_numpy(coarse).float()[None, None],
             size=tuple(int(s) for s in ((cn - 1) * coarse_factor + 1)[::-1]),
             mode="trilinear",
             align_corners=True,
         )[0, 0][: n[2], : n[1], : n[0]].numpy()
-        # |coarse interpolation - exact| <= coarse cell diagonal, so every fine sample within
-        # 3 fine voxels of the surface (all that the interpolation near it reads) is in the band
-        band = np.abs(fine) <= voxel * (coarse_factor * math.sqrt(3) + 3.0)
-        idx = np.nonzero(band)
+        # the narrow band made exact: every fine sample within 3 fine voxels of the surface
+        # (all that the interpolation near it reads). The field is 1-Lipschitz, so a sample p
+        # is at least |sd(q)| - |p - q| from the surface, q its nearest coarse sample.
+        near_q = [
+            np.minimum(np.rint(np.arange(k) / coarse_factor).astype(np.int64), c - 1)
+            for k, c in zip(n[::-1], cn[::-1], strict=True)
+        ]  # (z, y, x) axes
+        offset = [
+            voxel * (np.arange(k) - q * coarse_factor) for k, q in zip(n[::-1], near_q, strict=True)
+        ]
+        q_sd = coarse[np.ix_(*near_q)]
+        gap = np.sqrt(
+            offset[0][:, None, None] ** 2
+            + offset[1][None, :, None] ** 2
+            + offset[2][None, None, :] ** 2
+        )
+        idx = np.nonzero(np.abs(q_sd) - gap <= 3.0 * voxel)
         pts = np.stack([lo[0] + idx[2] * voxel, lo[1] + idx[1] * voxel, lo[2] + idx[0] * voxel], -1)
         fine = fine.astype(np.float32)
-        fine[idx] = sdf.query(pts)[0]
+        fine[idx] = _band_values(sdf, pts, q_sd[idx], gap[idx])
         return cls(torch.from_numpy(fine), lo, voxel, exact=sdf)
 
     @classmethod
@@ -269,6 +289,31 @@ class SDFGrid(torch.nn.Module):
                 value[near] = torch.as_tensor(sd, dtype=value.dtype, device=value.device)
                 grad[near] = torch.as_tensor(g, dtype=grad.dtype, device=grad.device)
         return value, grad
+
+
+def _band_values(sdf: ExactSDF, pts: np.ndarray, q_sd: np.ndarray, gap: np.ndarray) -> np.ndarray:
+    """Exact signed distances (thickened) at the band samples ``pts`` (N, 3), given each
+    one's nearest coarse sample: its exact (thickened) value ``q_sd`` (N,) and distance
+    ``gap`` (N,) metres.
+
+    The winding number costs ~5x the closest point, and real furniture puts a third of a
+    grid in the band, so the sign is taken from q where no surface can lie between: where
+    |p - q| is less than p's own distance to the surface (p's free ball holds q) or than
+    q's (q's free ball holds p). Only the samples in a shell about a coarse cell thick
+    around the surface need their own winding number. (Across the holes of a non-watertight
+    mesh the winding number crosses 1/2 in free space; there the two signs may differ, as
+    they do between the fast winding number's approximation orders.)"""
+    dist = sdf.unsigned_distance(pts)
+    q_raw = q_sd + sdf.margin_m  # the surface's own signed distance at q
+    inside = q_raw < 0
+    # q's sign counts only off the surface, and the balls must hold the other point by more
+    # than the float32 error of the distances (points on a face's plane are common)
+    tol = 1e-4
+    sure = (np.abs(q_raw) > tol) & (gap + tol < np.maximum(dist, np.abs(q_raw)))
+    unsure = np.flatnonzero(~sure)
+    if len(unsure):
+        inside[unsure] = sdf.query(pts[unsure])[0] + sdf.margin_m < 0
+    return (np.where(inside, -dist, dist) - sdf.margin_m).astype(np.float32)
 
 
 def _trilinear(grid: SDFGrid, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -212,7 +212,18 @@ def _mesh_kernel():
             out_dist[i] = 1.0e10
             out_inside[i] = 0
 
-    return wp, closest_point_and_sign
+    @wp.kernel
+    def closest_distance(
+        mesh: wp.uint64, pts: wp.array(dtype=wp.vec3), out_dist: wp.array(dtype=wp.float32)
+    ):
+        i = wp.tid()
+        p = pts[i]
+        q = wp.mesh_query_point_no_sign(mesh, p, 1.0e10)
+        out_dist[i] = wp.float32(1.0e10)
+        if q.result:
+            out_dist[i] = wp.length(p - wp.mesh_eval_position(mesh, q.face, q.u, q.v))
+
+    return wp, (closest_point_and_sign, closest_distance)
 
 
 class MeshBVH:
@@ -227,7 +238,7 @@ class MeshBVH:
         compiled = _mesh_kernel()
         if compiled is None:
             raise RuntimeError("Warp is not usable here")
-        wp, self._kernel = compiled
+        wp, (self._kernel, self._distance_kernel) = compiled
         self._wp = wp
         self.accuracy = float(accuracy)
         self._points = wp.array(np.asarray(vertices, dtype=np.float32), dtype=wp.vec3, device="cpu")
@@ -263,6 +274,26 @@ class MeshBVH:
         if n:  # a winding number costs microseconds: worth two threads from 1,000 points
             _launch_split(launch, n, min_items=1000)
         return dist.numpy(), inside.numpy().astype(bool), closest.numpy()
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """points (N, 3) finite -> unsigned distance (N,) to the closest point: no winding
+        number, ~5x cheaper than :meth:`query`."""
+        wp = self._wp
+        p = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3))
+        dist = torch.empty(len(p), dtype=torch.float32)
+
+        def launch(lo: int, hi: int) -> None:
+            wp.launch(
+                self._distance_kernel,
+                dim=hi - lo,
+                inputs=[self._mesh.id, wp.from_torch(p[lo:hi], dtype=wp.vec3)],
+                outputs=[wp.from_torch(dist[lo:hi])],
+                device="cpu",
+            )
+
+        if len(p):
+            _launch_split(launch, len(p), min_items=2000)
+        return dist.numpy()
 
 
 def mesh_bvh(vertices: np.ndarray, faces: np.ndarray) -> MeshBVH | None:
