@@ -1,14 +1,25 @@
-"""Search benchmark: FLEX at the paper's settings (N = 500 latents, 500 iterations, the best
-16 kept) on the demo scene (a mug on a cupboard shelf) with the embedded anny models/priors.
+"""Search benchmark: FLEX on two scenes, at the paper's settings (N = 500 latents, 500
+iterations, the best 16 kept) and with ``--preset fast``, with the embedded anny models and
+priors:
 
-seconds per instance: preparing the scene (object encoding, obstacle distance grid, checks),
-the search and posing/measuring the kept samples; the models are loaded once beforehand, as
-a user generating many scenes would. Peak RSS: of the whole process (ru_maxrss).
+- ``box``: the demo scene (a mug on a cupboard shelf; 8 boxes, 96 triangles);
+- ``real``: a kitchen wall of three Sweet Home 3D furniture models (36,246 triangles, not
+  watertight; bench/real_scene.py), a mug on an open bookcase shelf at 0.78 m.
 
-Prints per-stage figures, its last line a JSON object {"seconds_per_instance": ...,
-"peak_rss_mb": ...}. Targets on the 2-core CPU: <= 60 s and <= 2,048 MB.
-Run: .venv/bin/python bench/search.py [--runs 1] [--set search.iters=300 ...]; the paper's
-FLEX without the posture terms: --set search.ablation=no_posture.
+Each (scene, settings) pair runs in its own process (so that its peak RSS is its own), the
+models loaded before the clock starts, as a user generating many scenes would. Per pair:
+``seconds_per_instance`` (preparing the scene, the search, posing and measuring the kept
+samples), ``prepare_s`` (object code, obstacle distance grid, checks), ``peak_rss_mb``
+(ru_maxrss of the process), ``cpu_utilisation`` (process CPU time / wall time of the
+instance: 2.0 is both cores busy) and the quality metrics of result.json.
+
+The last line is one JSON object {"box": {...}, "real": {...}, "fast_box": {...},
+"fast_real": {...}, "real_over_box": R}. Targets on the 2-core CPU (issue "speed on real
+furniture"): <= 25 s per instance at the paper's settings on both scenes, <= 8 s with
+``fast``, preparation <= 5 s, CPU utilisation >= 1.6, peak RSS <= 2,048 MB.
+
+Run alone (two CPU-heavy jobs distort each other): .venv/bin/python bench/search.py
+[--runs 1] [--only box,real,fast_box,fast_real] [--set search.iters=300 ...]
 """
 
 from __future__ import annotations
@@ -16,51 +27,111 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import subprocess
+import sys
 import time
+from pathlib import Path
 
-import torch
+HERE = Path(__file__).resolve().parent
+CASES = {
+    "box": ("box", None),
+    "real": ("real", None),
+    "fast_box": ("box", "fast"),
+    "fast_real": ("real", "fast"),
+}
 
-import flexgrasp
-from flexgrasp.config import Config
-from flexgrasp.data import DEMO_SCENE
-from flexgrasp.search import Models
+
+def _scene(name: str):
+    import flexgrasp
+    from flexgrasp.data import DEMO_SCENE
+
+    if name == "box":
+        return flexgrasp.load_scene(DEMO_SCENE)
+    sys.path.insert(0, str(HERE))
+    from real_scene import kitchen_wall
+
+    return kitchen_wall()
+
+
+def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str]) -> dict:
+    """One (scene, settings) pair in this process -> its figures."""
+    import flexgrasp
+    from flexgrasp.config import Config
+    from flexgrasp.search import Models
+
+    cfg = Config()
+    if preset:
+        cfg = cfg.with_preset(preset)
+    cfg = cfg.with_overrides(overrides)
+    models = Models.load(cfg)
+    scene = _scene(scene_name)
+    seconds, prepare, cpu, metrics = [], [], [], []
+    for run in range(runs):
+        cfg.search.seed = run
+        t, c = time.perf_counter(), time.process_time()
+        result = flexgrasp.grasp(scene, cfg, models=models)
+        wall = time.perf_counter() - t
+        seconds.append(wall)
+        cpu.append((time.process_time() - c) / wall)
+        prepare.append(result.info["timings"]["prepare_s"])
+        metrics.append({k: v for k, v in result.metrics.items() if k not in ("samples",)})
+        tm = result.info["timings"]
+        print(
+            f"  {scene_name} {preset or 'paper'} run {run}: {wall:.1f} s (prepare "
+            f"{tm['prepare_s']:.1f}, search {tm['search_s']:.1f}, finalize "
+            f"{tm['finalize_s']:.1f}), cpu {cpu[-1]:.2f}; hands "
+            f"{result.metrics['hand_match_mm']:.1f} mm, contact "
+            f"{result.metrics['obj_contact_pct']:.2f} %, obstacle "
+            f"{result.metrics['obst_penet_pct']:.2f} %, plausible "
+            f"{result.metrics['plausible_pct']:.0f} %",
+            file=sys.stderr,
+        )
+    mean = {k: round(sum(m[k] for m in metrics) / len(metrics), 3) for k in metrics[0]}
+    return {
+        "seconds_per_instance": round(sum(seconds) / runs, 2),
+        "prepare_s": round(sum(prepare) / runs, 2),
+        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "cpu_utilisation": round(sum(cpu) / runs, 2),
+        "obstacle_faces": sum(len(m.faces) for m in scene.obstacles),
+        "metrics": mean,
+    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--runs", type=int, default=1)
+    parser.add_argument("--only", default=",".join(CASES))
     parser.add_argument("--set", action="append", default=[])
+    parser.add_argument("--case", help=argparse.SUPPRESS)  # internal: one case, JSON out
     args = parser.parse_args()
-    cfg = Config().with_overrides(args.set)
-    t = time.perf_counter()
-    models = Models.load(cfg)
-    scene = flexgrasp.load_scene(DEMO_SCENE)
-    print(
-        f"models loaded in {time.perf_counter() - t:.1f} s; torch threads {torch.get_num_threads()}"
-    )
-    seconds = []
-    for run in range(args.runs):
-        cfg.search.seed = run
-        t = time.perf_counter()
-        result = flexgrasp.grasp(scene, cfg, models=models)
-        seconds.append(time.perf_counter() - t)
-        m, tm = result.metrics, result.info["timings"]
+    if args.case:
+        scene_name, preset = CASES[args.case]
+        print(json.dumps(run_case(scene_name, preset, args.runs, args.set)))
+        return
+    out: dict = {}
+    for case in args.only.split(","):
+        if case not in CASES:
+            parser.error(f"unknown case '{case}'; known: {list(CASES)}")
+        cmd = [sys.executable, __file__, "--case", case, "--runs", str(args.runs)]
+        cmd += [f"--set={s}" for s in args.set]
+        done = subprocess.run(cmd, check=True, stdout=subprocess.PIPE, text=True)
+        out[case] = json.loads(done.stdout.strip().splitlines()[-1])
+        r = out[case]
+        m = r["metrics"]
         print(
-            f"run {run}: {seconds[-1]:.1f} s (prepare {tm['prepare_s']:.1f}, search "
-            f"{tm['search_s']:.1f}, finalize {tm['finalize_s']:.1f}); hands "
-            f"{m['hand_match_mm']:.1f} mm, contact {m['obj_contact_pct']:.2f} %, obstacle "
-            f"{m['obst_penet_pct']:.2f} %, plausible {m['plausible_pct']:.0f} %, feasible "
-            f"{result.feasible}"
+            f"{case:>9}: {r['seconds_per_instance']:6.1f} s per instance (prepare "
+            f"{r['prepare_s']:.1f} s), cpu {r['cpu_utilisation']:.2f} of 2, peak RSS "
+            f"{r['peak_rss_mb']:.0f} MB; {r['obstacle_faces']:,} faces; hands "
+            f"{m['hand_match_mm']:.1f} mm, contact {m['obj_contact_pct']:.2f} %, object "
+            f"{m['obj_penet_pct']:.2f} %, obstacle {m['obst_penet_pct']:.2f} %, plausible "
+            f"{m['plausible_pct']:.0f} %",
+            flush=True,
         )
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(
-        json.dumps(
-            {
-                "seconds_per_instance": round(sum(seconds) / len(seconds), 2),
-                "peak_rss_mb": round(peak_mb, 1),
-            }
+    if "box" in out and "real" in out:
+        out["real_over_box"] = round(
+            out["real"]["seconds_per_instance"] / out["box"]["seconds_per_instance"], 2
         )
-    )
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-from flexgrasp.config import Ablation, Config, SearchMethod
+from flexgrasp.config import Ablation, Config, Preset, SearchMethod
 from flexgrasp.data import DEMO_SCENE, GRASP_PRIOR_FILE
 from flexgrasp.errors import FlexgraspError
 from flexgrasp.version import __version__
@@ -75,6 +75,7 @@ class SearchOptions:
     """The options every search command shares (``grasp``, ``demo``, ``eval bench``); those
     left out keep the configuration's values (the paper's defaults)."""
 
+    preset: Preset | None = None
     samples: int | None = None
     latents: int | None = None
     iters: int | None = None
@@ -86,9 +87,12 @@ class SearchOptions:
     set_: list[str] = field(default_factory=list)
 
     def to_config(self) -> Config:
-        """The configuration file (or the defaults), the ``--set`` overrides, then the named
-        options; checked before anything loads."""
-        cfg = _load_config(self.config, self.set_)
+        """The configuration file (or the defaults), the preset, the ``--set`` overrides,
+        then the named options; checked before anything loads."""
+        cfg = _load_config(self.config, [])
+        if self.preset is not None:
+            cfg = cfg.with_preset(self.preset.value)
+        cfg = cfg.with_overrides(self.set_)
         named = {
             "search.keep": self.samples,
             "search.latents": self.latents,
@@ -106,6 +110,9 @@ class SearchOptions:
 
 
 _SEARCH_OPTIONS = {
+    "preset": typer.Option(
+        None, "--preset", help="paper (default: the paper's settings) or fast (~8x faster)."
+    ),
     "samples": typer.Option(None, "--samples", help="Samples kept (K; default 16)."),
     "latents": typer.Option(None, "--latents", help="Latent vectors searched (N; default 500)."),
     "iters": typer.Option(None, "--iters", help="Iterations (default 500)."),

@@ -194,6 +194,30 @@ class EvalConfig:
     sigma: float = 1e-6
 
 
+class Preset(StrEnum):
+    """Named bundles of settings: ``paper`` (the defaults) or ``fast``."""
+
+    paper = "paper"
+    fast = "fast"
+
+
+#: preset -> the settings it changes (README "Speed"). ``fast``: an eighth of the candidates
+#: and a fifth of the iterations on the same schedule shape (halving until 16 remain,
+#: the learning-rate drop and RefineNet's passes moved to the same share of the run), and
+#: 1.5 cm obstacle voxels (the band of exact samples costs the square of 1 / voxel).
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "fast": {
+        "search.latents": 64,
+        "search.iters": 100,
+        "search.prune_iters": [25, 45],
+        "search.lr_drop_iter": 60,
+        "search.grasp_refine_from_iter": 85,
+        "geometry.sdf_voxel_m": 0.015,
+    },
+}
+
+
 @dataclass
 class Config:
     models: ModelsConfig = field(default_factory=ModelsConfig)
@@ -247,6 +271,17 @@ class Config:
                 raise ConfigError(f"override '{item}' must look like section.key=value")
             key, raw = item.split("=", 1)
             cfg._set(key.strip(), yaml.safe_load(raw), "override")
+        return cfg
+
+    def with_preset(self, name: str) -> Config:
+        """A copy with the settings of preset ``name`` (:data:`PRESETS`)."""
+        try:
+            values = PRESETS[Preset(name).value]
+        except ValueError:
+            raise ConfigError(f"unknown preset '{name}'; use one of {list(PRESETS)}") from None
+        cfg = self.with_overrides([])
+        for key, value in values.items():
+            cfg._set(key, value, f"preset {name}")
         return cfg
 
     def set(self, dotted: str, value: Any, source: str = "option") -> None:
