@@ -197,6 +197,14 @@ def segment_average(segment_of_vertex: np.ndarray | torch.Tensor) -> torch.Tenso
     return onehot / onehot.sum(1, keepdim=True).clamp_min(1)
 
 
+def segment_centres(average: torch.Tensor, vertices: torch.Tensor) -> torch.Tensor:
+    """(S, N) :func:`segment_average`, (B, N, 3) vertices -> (B, S, 3) segment centroids, as
+    one GEMM (``average @ vertices`` would copy the matrix B times)."""
+    b, n, _ = vertices.shape
+    flat = vertices.transpose(0, 1).reshape(n, b * 3)
+    return (average.to(vertices) @ flat).reshape(-1, b, 3).transpose(0, 1)
+
+
 def centre_of_mass(centres: torch.Tensor, segment_mass: torch.Tensor) -> torch.Tensor:
     """(B, S, 3) segment centres, (S,) masses -> (B, 3)."""
     return (centres * segment_mass[:, None]).sum(1) / segment_mass.sum()

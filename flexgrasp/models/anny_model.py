@@ -131,6 +131,13 @@ class _AnnyLayer(torch.nn.Module):
         self.faces = model.get_triangular_faces().cpu().numpy().astype(np.int64)
         self.base_mesh_vertex_indices = model.base_mesh_vertex_indices.cpu().numpy()
         self._bake_kinematics()
+        self._gather_cache: dict[tuple[int, ...], torch.Tensor] = {}
+        self._skin_cache: dict[tuple[int, ...] | None, tuple[torch.Tensor, torch.Tensor]] = {}
+
+    def _apply(self, fn, *args, **kwargs):  # a move to another device empties the caches
+        self._gather_cache.clear()
+        self._skin_cache.clear()
+        return super()._apply(fn, *args, **kwargs)
 
     def bone_index(self, names: list[str]) -> torch.Tensor:
         return torch.tensor([self.bone_labels.index(n) for n in names], dtype=torch.long)
@@ -150,33 +157,71 @@ class _AnnyLayer(torch.nn.Module):
         k_rot[0], k_t[0] = torch.eye(3, dtype=A.dtype), 0.0
         self.register_buffer("_k_rot", k_rot.float(), persistent=False)
         self.register_buffer("_k_t", k_t.float(), persistent=False)
-        # depth levels: bones of a level only have parents in earlier levels
+        # depth levels: bones of a level only have parents in earlier levels. The chain is
+        # computed in level order (each level a contiguous slice), so the per-level constants
+        # are sliced once here and each level reads its parents with one index_select.
         depth = [0] * len(parent)
         for b in range(1, len(parent)):
             depth[b] = depth[self.bone_parents[b]] + 1
-        self._level_bones = [
-            torch.tensor([b for b in range(len(depth)) if depth[b] == d])
-            for d in range(max(depth) + 1)
+        levels = [[b for b in range(len(depth)) if depth[b] == d] for d in range(max(depth) + 1)]
+        order = [b for level in levels for b in level]
+        self.register_buffer("_level_order", torch.tensor(order), persistent=False)
+        self.register_buffer("_level_inverse", torch.argsort(torch.tensor(order)), persistent=False)
+        bounds = np.cumsum([0] + [len(level) for level in levels])
+        self._level_slices = [
+            slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)
         ]
-        # each bone's parent's position within the previous level
-        self._level_parent_pos = [
-            torch.tensor([prev.tolist().index(int(parent[b])) for b in bones])
-            for prev, bones in zip(self._level_bones[:-1], self._level_bones[1:], strict=True)
-        ]
-        self._level_inverse = torch.argsort(torch.cat(self._level_bones))
+        for d, level in enumerate(levels[1:], start=1):
+            idx = torch.tensor(level)
+            prev = levels[d - 1]
+            self.register_buffer(f"_k_rot_{d}", self._k_rot[idx].clone(), persistent=False)
+            self.register_buffer(f"_k_t_{d}", self._k_t[idx][:, :, None].clone(), persistent=False)
+            self.register_buffer(
+                f"_parent_pos_{d}",
+                torch.tensor([prev.index(int(parent[b])) for b in level]),
+                persistent=False,
+            )
 
     def kinematics(self, rot: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """rot: (B, bones, 3, 3) local rotations -> posed bone rotations (B, bones, 3, 3) and
         heads (B, bones, 3), model frame. One batched product per depth level."""
-        k_rot, k_t = self._k_rot.to(rot), self._k_t.to(rot)
-        root = self._level_bones[0]
-        rs = [rot[:, root]]
-        ts = [rot.new_zeros(rot.shape[0], len(root), 3)]
-        for bones, parent_pos in zip(self._level_bones[1:], self._level_parent_pos, strict=True):
-            pr, pt = rs[-1][:, parent_pos], ts[-1][:, parent_pos]
-            rs.append(pr @ (k_rot[bones] @ rot[:, bones]))
-            ts.append((pr @ k_t[bones][:, :, None])[..., 0] + pt)
-        return torch.cat(rs, 1)[:, self._level_inverse], torch.cat(ts, 1)[:, self._level_inverse]
+        return self._kinematics_level_order(rot.index_select(1, self._level_order))
+
+    def _kinematics_level_order(self, rot_lv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """As :meth:`kinematics`, with ``rot_lv`` and nothing else in level order."""
+        dt = rot_lv.dtype
+        rs = [rot_lv[:, self._level_slices[0]]]
+        ts = [rot_lv.new_zeros(rot_lv.shape[0], rs[0].shape[1], 3)]
+        for d in range(1, len(self._level_slices)):
+            parent_pos = getattr(self, f"_parent_pos_{d}")
+            pr = rs[-1].index_select(1, parent_pos)
+            pt = ts[-1].index_select(1, parent_pos)
+            k_rot, k_t = getattr(self, f"_k_rot_{d}").to(dt), getattr(self, f"_k_t_{d}").to(dt)
+            rs.append(pr @ (k_rot @ rot_lv[:, self._level_slices[d]]))
+            ts.append((pr @ k_t).squeeze(-1) + pt)
+        inverse = self._level_inverse
+        return torch.cat(rs, 1).index_select(1, inverse), torch.cat(ts, 1).index_select(1, inverse)
+
+    def _local_level_order(self, rotations, batch: int) -> torch.Tensor:
+        """(B, bones, 3, 3) local rotations in level order: the given ones, identity for the
+        rest; one concatenation and one gather (assigning into an identity stack costs an
+        index_put per group and a slow accumulating scatter on the way back)."""
+        dev, dt = self.rest_vertices.device, self.rest_vertices.dtype
+        n_b = len(self.bone_labels)
+        groups = [(idx.to(dev), r.to(dt)) for idx, r in (rotations or {}).items()]
+        given = (
+            torch.cat([idx for idx, _ in groups]) if groups else torch.zeros(0, dtype=torch.long)
+        )
+        key = tuple(given.tolist())
+        cached = self._gather_cache.get(key)
+        if cached is None:
+            # source slot of every bone (in level order): a given rotation, or the identity
+            slot = torch.full((n_b,), len(given), dtype=torch.long)
+            slot[given] = torch.arange(len(given))
+            cached = self._gather_cache[key] = slot[self._level_order.cpu()].to(dev)
+        eye = torch.eye(3, device=dev, dtype=dt).expand(batch, 1, 3, 3)
+        stack = torch.cat([*(r for _, r in groups), eye], 1)
+        return stack.index_select(1, cached)
 
     def pose(
         self,
@@ -190,34 +235,45 @@ class _AnnyLayer(torch.nn.Module):
         at the origin), or in the world when ``world(rotations, heads)`` gives the rigid
         placement (R (B, 3, 3), t (B, 3)): x -> R x + t. The placement moves the bones before
         skinning (the skin weights sum to one), which saves a pass over the vertices."""
-        dev, dt = self.rest_vertices.device, self.rest_vertices.dtype
-        n_b = len(self.bone_labels)
-        rot = torch.eye(3, device=dev, dtype=dt).repeat(batch, n_b, 1, 1)
-        for idx, r in (rotations or {}).items():
-            rot[:, idx.to(dev)] = r.to(dt)
-        pr, pt = self.kinematics(rot)
+        pr, pt = self._kinematics_level_order(self._local_level_order(rotations, batch))
         if world is not None:
             R, t = world(pr, pt)
             pr = R[:, None] @ pr
             pt = pt @ R.transpose(1, 2) + t[:, None]
-        # skinning transforms T_c = W_c P_c^-1
+        used, g = self._skinning_matrix(vertex_ids)
+        # skinning transforms T_c = W_c P_c^-1 of the bones that move these vertices
         rest_r, rest_t = self.rest_bone_poses[:, :3, :3], self.rest_bone_poses[:, :3, 3]
-        tr = pr @ rest_r.transpose(1, 2)
-        tt = pt - (tr @ rest_t[None, :, :, None])[..., 0]
+        pr_u, pt_u = pr.index_select(1, used), pt.index_select(1, used)
+        tr = pr_u @ rest_r[used].transpose(1, 2)
+        tt = pt_u - (tr @ rest_t[used][None, :, :, None])[..., 0]
+        top = torch.cat([tr, tt[..., None]], -1)  # (B, used bones, 3, 4)
+        t = top.permute(1, 3, 0, 2).reshape(4 * len(used), batch * 3)
+        verts = (g @ t).reshape(len(g), batch, 3).transpose(0, 1)
+        return verts, pr, pt
+
+    def _skinning_matrix(self, vertex_ids) -> tuple[torch.Tensor, torch.Tensor]:
+        """The bones that move the vertices ``vertex_ids`` (all: None) and the matrix G of
+        :meth:`pose`'s skinning GEMM; constant per vertex subset, so cached."""
+        dev = self.rest_vertices.device
+        ids = None if vertex_ids is None else torch.as_tensor(vertex_ids, dtype=torch.long)
+        key = None if ids is None else tuple(ids.reshape(-1).tolist())
+        hit = self._skin_cache.get(key)
+        if hit is not None:
+            return hit
         weights, rest = self.skin_weights, self.rest_vertices
-        if vertex_ids is not None:
-            vertex_ids = torch.as_tensor(vertex_ids, device=dev, dtype=torch.long)
-            weights, rest = weights[vertex_ids], rest[vertex_ids]
-        used = torch.nonzero(weights.sum(0) > 0).squeeze(1)  # bones that move these vertices
+        if ids is not None:
+            ids = ids.to(dev)
+            weights, rest = weights[ids], rest[ids]
+        used = torch.nonzero(weights.sum(0) > 0).squeeze(1)
         # v_k = sum_j w_kj T_j [r_k; 1] = G_k . T with G[k, (j, c)] = w_kj [r_k; 1]_c: one GEMM
         # (K, 4 bones) @ (4 bones, B * 3) whose output is the vertices themselves (blending
         # the (B, K, 3, 4) transforms first moved ~12x more memory)
         rest_h = torch.cat([rest, torch.ones_like(rest[:, :1])], 1)  # (K, 4)
         g = (weights[:, used, None] * rest_h[:, None, :]).reshape(len(rest), 4 * len(used))
-        top = torch.cat([tr[:, used], tt[:, used, :, None]], -1)  # (B, bones, 3, 4)
-        t = top.permute(1, 3, 0, 2).reshape(4 * len(used), batch * 3)
-        verts = (g @ t).reshape(len(rest), batch, 3).transpose(0, 1)
-        return verts, pr, pt
+        if len(self._skin_cache) > 16:  # a few subsets are in use at a time
+            self._skin_cache.clear()
+        self._skin_cache[key] = (used, g)
+        return used, g
 
 
 class AnnyHand(HandModel):

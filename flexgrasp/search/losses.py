@@ -91,8 +91,9 @@ def balance_loss(
     u = torch.stack([torch.cos(angle), torch.sin(angle)], 1).to(points)  # (D, 2)
     with torch.no_grad():
         touching = points[..., 2] <= band_m  # (B, P)
-        reach = (points[..., :2] @ u.T).masked_fill_(~touching[..., None], -1e3)
-        extreme = reach.argmax(1)  # (B, D) the contact furthest out in each direction
+        # (B, D, P): the arg-max runs along contiguous memory
+        reach = (u @ points[..., :2].transpose(1, 2)).masked_fill_(~touching[:, None, :], -1e3)
+        extreme = reach.argmax(2)  # (B, D) the contact furthest out in each direction
     ext = torch.gather(points[..., :2], 1, extreme[..., None].expand(-1, -1, 2))  # (B, D, 2)
     support = (ext * u).sum(-1)
     support = torch.where(touching.any(1, keepdim=True), support, support.new_full((), -1.0))

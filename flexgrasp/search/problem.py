@@ -31,6 +31,7 @@ from flexgrasp.posture import (
     effort_weights,
     gravity_torques,
     segment_average,
+    segment_centres,
 )
 from flexgrasp.priors import GraspPrior, PoseGroundPrior, PosePrior, ground_orientation, load_priors
 from flexgrasp.scene import Scene
@@ -307,7 +308,7 @@ class GraspProblem:
 
     def _posture_terms_of(self, verts, joints, full: bool) -> dict[str, torch.Tensor]:
         sk = self.body.skeleton
-        centres = (self.average_full if full else self.average_search) @ verts
+        centres = segment_centres(self.average_full if full else self.average_search, verts)
         com = centre_of_mass(centres, self.segment_mass)
         feet = self.feet_full if full else self.feet_search
         heels = self.heels_full if full else self.heels_search
