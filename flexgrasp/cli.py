@@ -111,7 +111,7 @@ class SearchOptions:
 
 _SEARCH_OPTIONS = {
     "preset": typer.Option(
-        None, "--preset", help="paper (default: the paper's settings) or fast (~8x faster)."
+        None, "--preset", help="paper (default: the paper's settings) or fast (~3x faster)."
     ),
     "samples": typer.Option(None, "--samples", help="Samples kept (K; default 16)."),
     "latents": typer.Option(None, "--latents", help="Latent vectors searched (N; default 500)."),

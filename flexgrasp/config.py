@@ -201,18 +201,21 @@ class Preset(StrEnum):
     fast = "fast"
 
 
-#: preset -> the settings it changes (README "Speed"). ``fast``: an eighth of the candidates
-#: and a fifth of the iterations on the same schedule shape (halving until 16 remain,
-#: the learning-rate drop and RefineNet's passes moved to the same share of the run), and
-#: 1.5 cm obstacle voxels (the band of exact samples costs the square of 1 / voxel).
+#: preset -> the settings it changes (README "Speed"). ``fast``: a quarter of the candidates
+#: and half the iterations on the same schedule shape (halving until 16 remain, the
+#: learning-rate drop and RefineNet's passes at the same share of the run), 1.5x the learning
+#: rates, and 1.5 cm obstacle voxels (the band of exact samples costs the square of 1 / voxel).
+#: Chosen on the demo and the bench's furniture scene from 8 settings (bench/search.py).
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "fast": {
-        "search.latents": 64,
-        "search.iters": 100,
-        "search.prune_iters": [25, 45],
-        "search.lr_drop_iter": 60,
-        "search.grasp_refine_from_iter": 85,
+        "search.latents": 128,
+        "search.iters": 250,
+        "search.prune_iters": [62, 112, 150],
+        "search.lr_drop_iter": 150,
+        "search.grasp_refine_from_iter": 212,
+        "search.lr_z": 1.5e-3,
+        "search.lr_mlp": 1.5e-4,
         "geometry.sdf_voxel_m": 0.015,
     },
 }
