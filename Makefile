@@ -22,10 +22,12 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/flexgrasp demo --out $(OUT)
 
-# headless Chromium for the viewer tests (Debian's package; sudo when not root)
+# Debian's packages: headless Chromium (the viewer tests) and the Sweet Home 3D furniture
+# libraries (real furniture: benchmark, benches, tests); sudo when not root
 system-deps:
-	@command -v chromium >/dev/null 2>&1 || { S=$$([ "$$(id -u)" -eq 0 ] || echo sudo); \
-	  $$S apt-get update -qq && $$S apt-get install -y -qq chromium; }
+	@{ command -v chromium >/dev/null 2>&1 && [ -d /usr/share/sweethome3d/furniture ]; } || \
+	  { S=$$([ "$$(id -u)" -eq 0 ] || echo sudo); \
+	  $$S apt-get update -qq && $$S apt-get install -y -qq chromium sweethome3d-furniture; }
 
 test: $(STAMP) system-deps
 	$(BIN)/python -m pytest -q
@@ -34,10 +36,11 @@ lint: $(STAMP)
 	$(BIN)/ruff check flexgrasp tests bench
 	$(BIN)/ruff format --check flexgrasp tests bench
 
-bench: $(STAMP)
+bench: $(STAMP) system-deps
 	$(BIN)/python bench/geometry.py
 	$(BIN)/python bench/grasp_prior.py
 	$(BIN)/python bench/search.py
+	$(BIN)/python bench/scaling.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .ruff_cache

@@ -84,3 +84,26 @@ def test_cli_version_and_required_training_folder():
     for cmd in ("pose-prior", "grasp-prior"):
         result = CliRunner().invoke(app, ["train", cmd])
         assert result.exit_code == 2 and "--out" in result.output  # never the shipped files
+
+
+def test_presets():
+    from flexgrasp.config import PRESETS, Config
+    from flexgrasp.errors import ConfigError
+
+    fast = Config().with_preset("fast")
+    for key, value in PRESETS["fast"].items():
+        section, name = key.split(".")
+        assert getattr(getattr(fast, section), name) == value
+    fast.check()
+    assert Config().with_preset("paper") == Config()
+    assert Config().search.latents == 500  # the paper's defaults are untouched
+    with pytest.raises(ConfigError, match="unknown preset"):
+        Config().with_preset("turbo")
+
+
+def test_cli_preset_then_overrides():
+    from flexgrasp.cli import SearchOptions
+    from flexgrasp.config import Preset
+
+    cfg = SearchOptions(preset=Preset.fast, set_=["search.iters=90"], latents=64).to_config()
+    assert (cfg.search.iters, cfg.search.latents, cfg.geometry.sdf_voxel_m) == (90, 64, 0.015)

@@ -137,3 +137,58 @@ def test_warp_keeps_stdout_clean():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "0.0"
+
+
+def _open_shelf() -> list[trimesh.Trimesh]:
+    """A shelf unit of thin panels with an open front and one side panel missing its back
+    face (not watertight), the kind of mesh furniture libraries ship."""
+    panels = [((0.02, 0.4, 1.0), (-0.4, 0.2, 0.5)), ((0.02, 0.4, 1.0), (0.4, 0.2, 0.5)),
+              ((0.8, 0.02, 1.0), (0.0, 0.4, 0.5))]  # fmt: skip
+    panels += [((0.8, 0.4, 0.02), (0.0, 0.2, z)) for z in (0.01, 0.5, 0.99)]
+    meshes = []
+    for extents, centre in panels:
+        box = trimesh.creation.box(extents=extents)
+        box.apply_translation(centre)
+        meshes.append(box)
+    meshes[0] = trimesh.Trimesh(meshes[0].vertices, meshes[0].faces[2:], process=False)
+    return meshes
+
+
+def test_bvh_queries_match_libigl():
+    """The prebuilt hierarchy (Warp) gives libigl's distances, closest points and
+    winding-number signs, on a non-watertight multi-part mesh; non-finite points give NaN
+    instead of crashing the tree walk."""
+    import igl
+
+    sdf = ExactSDF(_open_shelf(), margin_m=0.0)
+    assert sdf.bvh is not None
+    rng = np.random.default_rng(3)
+    p = rng.uniform([-0.6, -0.3, -0.1], [0.6, 0.6, 1.1], (20_000, 3))
+    sd, closest = sdf.query(p)
+    dist, _, near, _ = igl.signed_distance(
+        p, sdf.vertices, sdf.faces, sign_type=igl.SIGNED_DISTANCE_TYPE_UNSIGNED
+    )
+    inside = igl.fast_winding_number(sdf.vertices, sdf.faces, p) > 0.5
+    assert np.abs(np.abs(sd) - dist).max() < 1e-5
+    assert np.abs(closest - near).max() < 1e-4
+    assert np.mean((sd < 0) == inside) > 0.999
+    assert np.allclose(sdf.unsigned_distance(p), dist, atol=1e-5)
+    bad = np.array([[np.nan, 0.0, 0.0], [np.inf, 0.0, 0.0], [0.0, 0.2, 0.5]])
+    sd_bad, _ = sdf.query(bad)
+    assert np.isnan(sd_bad[:2]).all() and np.isfinite(sd_bad[2])
+
+
+def test_grid_band_on_open_furniture():
+    """The grid's band (signs carried from the coarse samples where a free ball allows)
+    agrees with the exact field near the surface of an open, non-watertight shelf unit."""
+    sdf = ExactSDF(_open_shelf(), margin_m=MARGIN)
+    grid = SDFGrid.from_exact(sdf, voxel_m=0.01, padding_m=0.1)
+    rng = np.random.default_rng(4)
+    p = rng.uniform([-0.6, -0.3, -0.1], [0.6, 0.6, 1.1], (200_000, 3))
+    exact = sdf.query(p)[0]
+    near = np.abs(exact) < 0.01
+    assert near.sum() > 5_000
+    g = grid(torch.tensor(p, dtype=torch.float32)).numpy()
+    assert np.mean((g[near] < 0) == (exact[near] < 0)) > 0.995
+    # interpolation errs by millimetres at the corners of 2 cm panels (as without the band)
+    assert np.quantile(np.abs(g[near] - exact[near]), 0.99) < 0.005
