@@ -142,8 +142,8 @@ def test_warp_keeps_stdout_clean():
 def _open_shelf() -> list[trimesh.Trimesh]:
     """A shelf unit of thin panels with an open front and one side panel missing its back
     face (not watertight), the kind of mesh furniture libraries ship."""
-    panels = [((0.02, 0.4, 1.0), (-0.4, 0.2, 0.5)), ((0.02, 0.4, 1.0), (0.4, 0.2, 0.5)),
-              ((0.8, 0.02, 1.0), (0.0, 0.4, 0.5))]  # fmt: skip
+    sides = [((0.02, 0.4, 1.0), (x, 0.2, 0.5)) for x in (-0.4, 0.4)]
+    panels = [*sides, ((0.8, 0.02, 1.0), (0.0, 0.4, 0.5))]
     panels += [((0.8, 0.4, 0.02), (0.0, 0.2, z)) for z in (0.01, 0.5, 0.99)]
     meshes = []
     for extents, centre in panels:
