@@ -75,8 +75,13 @@ COLUMNS = [
 
 
 def run_label(cfg: Config) -> str:
+    """The method (and ablation), with the candidates and iterations where they are not the
+    paper's (``--preset fast``: "flex N=128 it=250")."""
     s = cfg.search
-    return s.method if s.ablation == "none" else f"{s.method}-{s.ablation}"
+    label = s.method if s.ablation == "none" else f"{s.method}-{s.ablation}"
+    if s.method == "flex" and (s.latents, s.iters) != (500, 500):
+        label += f" N={s.latents} it={s.iters}"
+    return label
 
 
 def _write_atomic(path: Path, text: str) -> None:
