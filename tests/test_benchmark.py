@@ -216,7 +216,9 @@ def test_eval_is_resumable_and_writes_the_reports(small_set, tmp_path):
     assert {p.name: p.stat().st_mtime_ns for p in (run / "rows").glob("*.json")} == stamp
     assert again["obj_contact_pct"] == pytest.approx(metrics["obj_contact_pct"])
     table = (run / "table.md").read_text()
-    assert "FLEX, paper" in table and "flex (this benchmark)" in table
+    label = f"flex N={cfg.search.latents} it={cfg.search.iters}"  # not the paper's settings
+    assert metrics["label"] == label
+    assert "FLEX, paper" in table and f"{label} (this benchmark)" in table
 
 
 def test_cli_bench_build_and_eval_help(tmp_path):
@@ -246,3 +248,12 @@ def test_cli_bench_build_and_eval_help(tmp_path):
     res = CliRunner().invoke(app, ["eval", "bench", "--help"])
     assert res.exit_code == 0
     assert all(s in res.output for s in ("--split", "--limit", "--method", "--ablation"))
+
+
+def test_run_labels_tell_settings_apart():
+    from flexgrasp.config import Config
+    from flexgrasp.evaluate.benchmark import run_label
+
+    assert run_label(Config()) == "flex"
+    assert run_label(Config().with_overrides(["search.ablation=no_obstacle"])) == "flex-no_obstacle"
+    assert run_label(Config().with_preset("fast")) == "flex N=128 it=250"
