@@ -13,7 +13,7 @@ import flexgrasp
 #: bottom to top; the names are the first component below ``flexgrasp``
 LAYERS = [
     ["errors", "version"],
-    ["config"],
+    ["config", "safe_files"],
     ["data", "geometry"],
     ["models"],
     ["priors", "scene", "metrics", "physics", "posture"],

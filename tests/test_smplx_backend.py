@@ -81,7 +81,7 @@ def test_missing_and_malformed_files(licensed_dir, tmp_path):
     with pytest.raises(ModelFileError, match="778"):
         load_mano_smplx_ids(tmp_path / "ids.pkl")
     (tmp_path / "SMPLX_NEUTRAL.npz").write_bytes(b"not a zip")
-    with pytest.raises(ModelFileError, match="could not be loaded as SMPL-X"):
+    with pytest.raises(ModelFileError, match="could not be loaded as SMPL-X|not a readable .npz"):
         SmplxBody(
             str(tmp_path / "SMPLX_NEUTRAL.npz"),
             str(licensed_dir / "MANO_RIGHT.pkl"),

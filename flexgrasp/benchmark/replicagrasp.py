@@ -25,6 +25,7 @@ import trimesh
 
 from flexgrasp.data.objects import load_object_raw
 from flexgrasp.errors import FlexgraspError
+from flexgrasp.safe_files import check_npz_file
 from flexgrasp.scene import Scene
 
 VAL_SIZE = 500
@@ -99,6 +100,7 @@ class ReplicaGraspSet:
                     "and receptacles.npz (build one with `flexgrasp bench build --out DIR`)"
                 )
         try:
+            check_npz_file(self.folder / "dset_info.npz")  # its object arrays are pickles
             with np.load(self.folder / "dset_info.npz", allow_pickle=True) as data:
                 raw = {k: data[k] for k in data.files}
         except Exception as exc:  # numpy raises several types for broken archives
@@ -140,6 +142,7 @@ class ReplicaGraspSet:
 
     def receptacle_meshes(self, name: str) -> list[trimesh.Trimesh]:
         if self._receptacles is None:
+            check_npz_file(self.folder / "receptacles.npz")
             with np.load(self.folder / "receptacles.npz", allow_pickle=True) as data:
                 self._receptacles = {k: data[k] for k in data.files}
         if name not in self._receptacles:

@@ -23,6 +23,7 @@ from flexgrasp.models.pose_checks import PoseChecks, find_support
 from flexgrasp.priors.base import PoseGroundPrior, PosePrior, ground_orientation
 from flexgrasp.priors.pose_ground import PoseGroundMLP
 from flexgrasp.priors.vposer import PoseVAE
+from flexgrasp.safe_files import load_torch_file
 from flexgrasp.viz.render import MeshItem, contact_sheet
 
 
@@ -90,7 +91,7 @@ def evaluate_pose_prior(
     out_dir.mkdir(parents=True, exist_ok=True)
     prior = prior or PoseVAE.from_file(POSE_PRIOR_FILE)
     pgp = pgp or PoseGroundMLP.from_file(POSE_GROUND_FILE)
-    corpus = torch.load(corpus_path or POSE_CORPUS_FILE, weights_only=False)
+    corpus = load_torch_file(corpus_path or POSE_CORPUS_FILE)
     checks = PoseChecks.for_anny(body)
     pose = prior.sample(samples, torch.Generator().manual_seed(seed))
 

@@ -10,7 +10,6 @@ once; outputs are turned from SMPL-X's y-up frame into flexgrasp's z-up world (f
 
 from __future__ import annotations
 
-import pickle
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +37,7 @@ from flexgrasp.models.vertex_sets import (
     subsample_mesh,
     wrist_region,
 )
+from flexgrasp.safe_files import check_npz_file, check_pickle_file, load_pickle_file
 
 # SMPL-X joint indices (smplx.joint_names.JOINT_NAMES)
 _PELVIS, _HEAD, _RIGHT_WRIST, _LEFT_EYE, _RIGHT_EYE = 0, 15, 21, 23, 24
@@ -62,14 +62,19 @@ def _resolve(path: str | None, what: str, default_name: str, env: str) -> Path:
     return p
 
 
+def _check_model_file(path: Path) -> None:
+    """Before the smplx package loads ``path`` (it unpickles .pkl files and object arrays in
+    .npz files): refuse any pickle naming more than numpy / scipy.sparse / chumpy arrays."""
+    if path.suffix == ".npz":
+        check_npz_file(path)
+    elif path.is_file():
+        check_pickle_file(path, allowed_modules=("chumpy.",))
+
+
 def load_mano_smplx_ids(path: str | Path) -> np.ndarray:
     """Right-hand SMPL-X vertex ids (778,) from ``MANO_SMPLX_vertex_ids.pkl``."""
     path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            data = pickle.load(f, encoding="latin1")
-    except (OSError, pickle.UnpicklingError, EOFError) as exc:
-        raise ModelFileError(f"{path}: not a readable pickle ({exc})") from exc
+    data = load_pickle_file(path)
     if not isinstance(data, dict) or "right_hand" not in data:
         raise ModelFileError(f"{path}: expected a dict with 'right_hand' and 'left_hand' ids")
     ids = np.asarray(data["right_hand"], dtype=np.int64)
@@ -88,6 +93,7 @@ class ManoHand(HandModel):
     def __init__(self, mano_path: str | Path):
         super().__init__()
         path = Path(mano_path)
+        _check_model_file(path)  # the smplx package unpickles it: nothing else may be named
         try:
             self.mano = smplx.MANO(
                 str(path), is_rhand=True, use_pca=False, flat_hand_mean=True, ext=path.suffix[1:]
@@ -177,6 +183,7 @@ class SmplxBody(BodyModel):
             "MANO_SMPLX_vertex_ids.pkl",
             "FLEXGRASP_MANO_SMPLX_IDS",
         )
+        _check_model_file(model_file)
         try:
             self.smplx = smplx.SMPLX(
                 str(model_file),

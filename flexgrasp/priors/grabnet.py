@@ -26,7 +26,7 @@ from flexgrasp.geometry.bps import load_bps_basis
 from flexgrasp.geometry.rotations import as_rotmat, rot6d_to_rotmat, rotmat_to_rot6d
 from flexgrasp.geometry.sdf import SDFGrid
 from flexgrasp.priors.base import Grasp, GraspPrior
-from flexgrasp.priors.files import load_torch_file
+from flexgrasp.safe_files import load_torch_file
 
 
 class ResBlock(nn.Module):

@@ -16,7 +16,7 @@ from torch import nn
 
 from flexgrasp.errors import ModelFileError
 from flexgrasp.priors.base import GroundPose, PoseGroundPrior
-from flexgrasp.priors.files import load_torch_file
+from flexgrasp.safe_files import load_torch_file
 
 
 class PoseGroundMLP(PoseGroundPrior):

@@ -25,7 +25,7 @@ from flexgrasp.errors import ModelFileError
 from flexgrasp.geometry.rotations import rot6d_to_rotmat
 from flexgrasp.models.joint_limits import JointLimits
 from flexgrasp.priors.base import PosePrior
-from flexgrasp.priors.files import load_torch_file
+from flexgrasp.safe_files import load_torch_file
 
 #: SMPL-X body joints VPoser covers (pelvis excluded), in SMPL-X order
 SMPLX_BODY_JOINTS: list[str] = [

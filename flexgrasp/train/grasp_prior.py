@@ -24,6 +24,7 @@ from flexgrasp.priors.grabnet import (
     RefineNet,
     save_grasp_prior,
 )
+from flexgrasp.safe_files import load_torch_file
 from flexgrasp.train.grasp_synthesis import GraspSynthesis, object_sdf, synthesize
 
 
@@ -237,7 +238,7 @@ def train_grasp_prior(
     t0 = time.perf_counter()
     if grasps_path is not None:
         log(f"reusing the grasp set {grasps_path}")
-        data = torch.load(grasps_path, weights_only=False)
+        data = load_torch_file(grasps_path)
     else:
         log(f"synthesizing grasps on {len(cfg.objects)} objects")
         data = synthesize_dataset(hand, cfg, log)

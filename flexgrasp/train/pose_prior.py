@@ -24,6 +24,7 @@ from flexgrasp.models.pose_checks import PoseChecks, support_deficit, volume_cen
 from flexgrasp.priors.base import ground_orientation
 from flexgrasp.priors.pose_ground import PoseGroundMLP
 from flexgrasp.priors.vposer import PoseVAE
+from flexgrasp.safe_files import load_torch_file
 from flexgrasp.train.deepmimic import deepmimic_kinematics, retarget_to_anny
 from flexgrasp.train.pose_corpus import (
     FAMILIES,
@@ -303,7 +304,7 @@ def train_pose_prior(
     checks = PoseChecks.for_anny(body)
     if corpus_path is not None:
         log(f"reusing the pose corpus {corpus_path}")
-        corpus = torch.load(corpus_path, weights_only=False)
+        corpus = load_torch_file(corpus_path)
         corpus["pose"] = corpus["pose"].float()
     else:
         log("building the pose corpus")
