@@ -10,7 +10,11 @@ from __future__ import annotations
 import functools
 import inspect
 import json
+import os
+import sys
+import tempfile
 import time
+import traceback
 import typing
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -33,6 +37,9 @@ app = typer.Typer(
 )
 console = Console()
 
+#: exit statuses (``flexgrasp --help``)
+EXIT_OK, EXIT_INFEASIBLE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_UNEXPECTED = 0, 1, 2, 3, 4
+
 
 def _version(value: bool) -> None:
     if value:
@@ -45,8 +52,16 @@ def _main(
     version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
     ),
+    debug: bool = typer.Option(
+        False, "--debug", help="On an unexpected error, print the whole traceback."
+    ),
 ) -> None:
-    """Full-body humans grasping objects in scenes (FLEX, CVPR 2023), offline on a CPU."""
+    """Full-body humans grasping objects in scenes (FLEX, CVPR 2023), offline on a CPU.
+
+    Exit status: 0 done, 1 infeasible scene (the reason is printed), 2 a usage or input error
+    (what to fix is printed), 3 interrupted (what was reached is kept), 4 an unexpected error
+    (one line, and the file its traceback was saved to).
+    """
 
 
 def _load_config(config: Path | None, overrides: list[str] | None) -> Config:
@@ -208,7 +223,9 @@ def _run_grasp(scene_path: Path, out: Path, cfg: Config) -> int:
     )
     if len(result):
         console.print(f"look at {out / 'preview.png'}")
-    return 0 if result.feasible else 1
+    if result.interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_OK if result.feasible else EXIT_INFEASIBLE
 
 
 @app.command("grasp")
@@ -221,7 +238,8 @@ def grasp_cmd(
     """Generate humans grasping the scene's object with the right hand (FLEX search).
 
     Writes result.npz, result.json, sample_NN.ply, object.ply, scene.ply and preview.png.
-    Exit status 1 when the scene is infeasible (the reason is printed and in result.json).
+    Exit status 1 when the scene is infeasible (the reason is printed and in result.json), 3
+    when interrupted (the samples reached so far are written).
     """
     raise typer.Exit(_run_grasp(scene, out, opts.to_config()))
 
@@ -536,15 +554,36 @@ def eval_grasp_prior_cmd(
     console.print(f"wrote {out / 'metrics.json'} and {out / 'grasps.png'}")
 
 
+def _save_traceback() -> Path:
+    """The current exception's traceback in a new file under the temporary folder."""
+    fd, name = tempfile.mkstemp(prefix="flexgrasp-error-", suffix=".txt")
+    with os.fdopen(fd, "w") as f:
+        f.write(f"flexgrasp {__version__}\nargs: {sys.argv}\n\n{traceback.format_exc()}")
+    return Path(name)
+
+
 def main() -> None:
+    debug = "--debug" in sys.argv[1:] or os.environ.get("FLEXGRASP_DEBUG") == "1"
     try:
         app()
     except FlexgraspError as exc:
         console.print(f"[red]error:[/red] {exc}")
-        raise SystemExit(2) from None
+        raise SystemExit(EXIT_USAGE) from None
     except KeyboardInterrupt:
         console.print("[yellow]interrupted[/yellow] before there was anything to keep")
-        raise SystemExit(130) from None
+        raise SystemExit(EXIT_INTERRUPTED) from None
+    except Exception as exc:  # noqa: BLE001 - a bug: one line and where its traceback went
+        if debug:
+            console.print(traceback.format_exc(), markup=False, highlight=False)
+        saved = _save_traceback()
+        line = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
+        console.print(
+            f"[red]unexpected error[/red] ({line}); traceback saved to {saved} "
+            "(run with --debug to print it; please report it with that file)",
+            markup=True,
+            highlight=False,
+        )
+        raise SystemExit(EXIT_UNEXPECTED) from None
 
 
 if __name__ == "__main__":

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 from typer.testing import CliRunner
 
@@ -107,3 +109,42 @@ def test_cli_preset_then_overrides():
 
     cfg = SearchOptions(preset=Preset.fast, set_=["search.iters=90"], latents=64).to_config()
     assert (cfg.search.iters, cfg.search.latents, cfg.geometry.sdf_voxel_m) == (90, 64, 0.015)
+
+
+def test_exit_statuses(tmp_path, monkeypatch, capsys):
+    """2 for a user's error, 4 with one line and a saved traceback for a bug (the whole
+    traceback only with --debug), 3 for an interruption."""
+    import subprocess
+    import sys
+
+    from flexgrasp import cli
+
+    args = ["grasp", str(tmp_path / "none.yaml"), "--out", str(tmp_path / "o")]
+    cmd = [sys.executable, "-m", "flexgrasp.cli", *args]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2 and "not found" in done.stdout + done.stderr
+    assert "Traceback" not in done.stdout + done.stderr
+
+    def boom():
+        raise RuntimeError("a bug\nsecond line")
+
+    monkeypatch.setattr(cli, "app", boom)
+    monkeypatch.setattr(sys, "argv", ["flexgrasp", "grasp"])
+    with pytest.raises(SystemExit) as exit_:
+        cli.main()
+    out = capsys.readouterr().out
+    assert exit_.value.code == 4 and "Traceback" not in out and "second line" not in out
+    saved = Path(out.split("traceback saved to ")[1].split()[0])
+    assert "RuntimeError: a bug" in saved.read_text()
+    monkeypatch.setattr(sys, "argv", ["flexgrasp", "--debug", "grasp"])
+    with pytest.raises(SystemExit):
+        cli.main()
+    assert "Traceback" in capsys.readouterr().out
+
+    def interrupt():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "app", interrupt)
+    with pytest.raises(SystemExit) as exit_:
+        cli.main()
+    assert exit_.value.code == 3
