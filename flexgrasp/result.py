@@ -19,12 +19,14 @@ import importlib.metadata as md
 import json
 import os
 import platform
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from flexgrasp.errors import FlexgraspError
 from flexgrasp.scene import Scene
 from flexgrasp.viz.preview import preview_image
 
@@ -41,6 +43,10 @@ ARRAY_KEYS = (
     "pose_latent",
     "grasp_latent",
 )
+
+
+class ResultError(FlexgraspError, ValueError):
+    """A result cannot be written where it was asked to go."""
 
 
 @dataclass
@@ -104,10 +110,38 @@ class Result:
         }
 
     def save(self, out_dir: str | Path, preview: bool = True) -> list[Path]:
-        """Write the output folder (module docstring); returns the files written. Each file
-        is written to a temporary name first, so an interrupted write leaves no torn file."""
+        """Write the output folder (module docstring); returns the files written.
+
+        Whole results or none: the folder is written as a hidden sibling and renamed into
+        place, replacing an earlier result there (no stale ``sample_NN.ply`` of a larger
+        run, no files of two runs after a kill). A folder holding anything but a flexgrasp
+        result is never replaced (:class:`ResultError`)."""
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
+        if out.exists() and not out.is_dir():
+            raise ResultError(f"{out} is a file; give a folder for the result")
+        if out.is_dir() and any(out.iterdir()) and not (out / "result.json").is_file():
+            raise ResultError(
+                f"{out} holds files that are not a flexgrasp result (no result.json): it is "
+                "not replaced; give a new or empty folder"
+            )
+        out.parent.mkdir(parents=True, exist_ok=True)
+        for stale in out.parent.glob(f".{out.name}.partial-*"):  # left by a killed save
+            shutil.rmtree(stale, ignore_errors=True)
+        tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+        tmp.mkdir()
+        try:
+            names = [p.name for p in self._write_files(tmp, preview)]
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        old = out.parent / f".{out.name}.replaced-{os.getpid()}"
+        if out.exists():
+            os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+        return [out / n for n in names]
+
+    def _write_files(self, out: Path, preview: bool) -> list[Path]:
         written = []
         obj = self.scene.object_mesh
         arrays = {k: v for k, v in self.arrays.items()}

@@ -91,6 +91,37 @@ def test_same_seed_same_result_other_seed_other(models, demo_scene, demo_result)
     assert not np.allclose(other.vertices, demo_result[0].vertices)
 
 
+def test_result_folder_is_whole_or_absent(demo_result, tmp_path):
+    """A save replaces an earlier result whole (no stale samples of a larger run), leaves
+    no hidden partial folder, cleans one a killed save left, and never replaces a folder
+    that holds something else."""
+    import dataclasses
+
+    from flexgrasp.result import ResultError
+
+    result, _ = demo_result
+    out = tmp_path / "run"
+    result.save(out, preview=False)
+    assert (out / "sample_03.ply").is_file()
+    (tmp_path / ".run.partial-999999").mkdir()  # what a kill -9 during a save leaves
+    fewer = dataclasses.replace(
+        result,
+        arrays={k: v[:2] for k, v in result.arrays.items()},
+        losses={k: v[:2] for k, v in result.losses.items()},
+        sample_metrics=result.sample_metrics[:2],
+    )
+    fewer.save(out, preview=False)
+    assert sorted(p.name for p in out.glob("sample_*.ply")) == ["sample_00.ply", "sample_01.ply"]
+    assert json.loads((out / "result.json").read_text())["samples_kept"] == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    other = tmp_path / "mine"
+    other.mkdir()
+    (other / "notes.txt").write_text("keep me")
+    with pytest.raises(ResultError, match="not a flexgrasp result"):
+        result.save(other)
+    assert (other / "notes.txt").read_text() == "keep me" and len(list(other.iterdir())) == 1
+
+
 def test_result_folder_is_complete_and_loadable(demo_result, tmp_path):
     result, _ = demo_result
     files = {p.name for p in result.save(tmp_path)}
