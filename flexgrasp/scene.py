@@ -22,6 +22,7 @@ solved before any search (the search runs both).
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -72,19 +73,48 @@ class Scene:
         return trimesh.util.concatenate(self.obstacles)
 
 
+#: the keys of an object or obstacle entry, and of the file's top level
+ENTRY_KEYS = ("mesh", "grab", "box", "position", "rotation_deg", "rotation_matrix")
+TOP_KEYS = ("name", "units", "object", "obstacles")
+
+
+def _unknown_keys(given, known: tuple[str, ...], where: str) -> None:
+    """A misspelled key is an error naming it and the closest valid one (a silently
+    ignored ``positon:`` would put an obstacle at the origin)."""
+    for key in given:
+        if key in known:
+            continue
+        close = difflib.get_close_matches(str(key), known, n=1, cutoff=0.5)
+        hint = f"did you mean '{close[0]}'? " if close else ""
+        raise SceneError(f"{where}: unknown key '{key}'; {hint}valid keys: {list(known)}")
+
+
 def _rotation(entry: dict, where: str) -> np.ndarray:
     if "rotation_deg" in entry and "rotation_matrix" in entry:
         raise SceneError(f"{where}: give rotation_deg or rotation_matrix, not both")
     if "rotation_matrix" in entry:
-        R = np.asarray(entry["rotation_matrix"], dtype=np.float64)
-        if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-4):
-            raise SceneError(f"{where}: rotation_matrix must be a 3x3 rotation")
+        try:
+            R = np.asarray(entry["rotation_matrix"], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise SceneError(f"{where}: rotation_matrix must be 3 rows of 3 numbers") from None
+        if (
+            R.shape != (3, 3)
+            or not np.isfinite(R).all()
+            or not np.allclose(R @ R.T, np.eye(3), atol=1e-4)
+            or np.linalg.det(R) < 0
+        ):
+            raise SceneError(
+                f"{where}: rotation_matrix must be a 3x3 rotation (orthonormal, determinant "
+                "+1: a mirror would turn the mesh inside out)"
+            )
         return R
     angles = entry.get("rotation_deg", [0.0, 0.0, 0.0])
     try:
         angles = np.asarray(angles, dtype=np.float64).reshape(3)
     except (TypeError, ValueError):
         raise SceneError(f"{where}: rotation_deg must be three numbers, got {angles!r}") from None
+    if not np.isfinite(angles).all():
+        raise SceneError(f"{where}: rotation_deg must be finite, got {angles.tolist()}")
     return Rotation.from_euler("xyz", angles, degrees=True).as_matrix()
 
 
@@ -114,6 +144,7 @@ def _place(mesh: trimesh.Trimesh, entry: dict, scale: float, where: str, center:
 def _entry_mesh(entry: Any, base: Path, units: str, where: str) -> tuple[trimesh.Trimesh, str]:
     if not isinstance(entry, dict):
         raise SceneError(f"{where}: must be a mapping with 'mesh', 'grab' or 'box'")
+    _unknown_keys(entry, ENTRY_KEYS, where)
     kinds = [k for k in ("mesh", "grab", "box") if k in entry]
     if len(kinds) != 1:
         raise SceneError(f"{where}: give exactly one of 'mesh', 'grab' or 'box', got {kinds}")
@@ -147,9 +178,7 @@ def scene_from_dict(data: dict, base: Path | None = None, source: str = "<scene>
     units = data.get("units", "m")
     if units not in UNIT_SCALE:
         raise SceneError(f"{source}: unknown units '{units}'; use one of {sorted(UNIT_SCALE)}")
-    unknown = set(data) - {"units", "object", "obstacles", "name"}
-    if unknown:
-        raise SceneError(f"{source}: unknown keys {sorted(unknown)}")
+    _unknown_keys(data, TOP_KEYS, source)
     if "object" not in data:
         raise SceneError(f"{source}: 'object' is missing (the mesh to grasp)")
     where = f"{source}: object"

@@ -464,3 +464,24 @@ def test_posture_terms_are_cheap_to_switch_off(models, demo_scene):
     assert all(on.weights[t] > 0 for t in ("free_arm", "balance", "flat_feet", "effort"))
     # without the flat-feet term the search reads the paper's vertex subset
     assert len(off.search_ids) < len(on.search_ids)
+
+
+def test_scene_entries_name_a_misspelled_key_and_bad_rotations():
+    from flexgrasp.scene import SceneError, scene_from_dict
+
+    base = {"object": {"grab": "mug", "position": [0, 0, 1]}}
+    bad = {**base, "obstacles": [{"box": [1, 1, 1], "positon": [0, 2, 0.5]}]}
+    with pytest.raises(SceneError, match=r"obstacles\[0\].*'positon'.*did you mean 'position'"):
+        scene_from_dict(bad)
+    with pytest.raises(SceneError, match="'obstacle'.*did you mean 'obstacles'"):
+        scene_from_dict({**base, "obstacle": []})
+    mirror = {"box": [1, 1, 1], "rotation_matrix": [[-1, 0, 0], [0, 1, 0], [0, 0, 1]]}
+    with pytest.raises(SceneError, match="determinant"):
+        scene_from_dict({**base, "obstacles": [mirror]})
+    nan = {"box": [1, 1, 1], "rotation_deg": [float("nan"), 0, 0]}
+    with pytest.raises(SceneError, match="finite"):
+        scene_from_dict({**base, "obstacles": [nan]})
+    words = {"box": [1, 1, 1], "rotation_matrix": [["a", 0, 0], [0, 1, 0], [0, 0, 1]]}
+    with pytest.raises(SceneError, match="3 rows of 3 numbers"):
+        scene_from_dict({**base, "obstacles": [words]})
+    assert len(scene_from_dict({**base, "obstacles": [{"box": [1, 1, 1]}]}).obstacles) == 1
