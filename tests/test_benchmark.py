@@ -216,6 +216,13 @@ def test_eval_is_resumable_and_writes_the_reports(small_set, tmp_path):
     assert {p.name: p.stat().st_mtime_ns for p in (run / "rows").glob("*.json")} == stamp
     assert again["obj_contact_pct"] == pytest.approx(metrics["obj_contact_pct"])
     table = (run / "table.md").read_text()
+    # a rerun into the same folder with another configuration is refused, naming the change
+    from flexgrasp.benchmark.replicagrasp import BenchmarkError
+
+    other = cfg.with_overrides(["search.seed=1"])
+    with pytest.raises(BenchmarkError, match=r"another run \(search.seed: 0 -> 1\)"):
+        run_benchmark_eval(out, run, other, split="val", limit=2)
+    assert {p.name: p.stat().st_mtime_ns for p in (run / "rows").glob("*.json")} == stamp
     label = f"flex N={cfg.search.latents} it={cfg.search.iters}"  # not the paper's settings
     assert metrics["label"] == label
     assert "FLEX, paper" in table and f"{label} (this benchmark)" in table

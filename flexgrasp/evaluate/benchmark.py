@@ -29,7 +29,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from flexgrasp.benchmark.replicagrasp import ReplicaGraspSet
+from flexgrasp.benchmark.replicagrasp import BenchmarkError, ReplicaGraspSet
 from flexgrasp.config import Config
 from flexgrasp.geometry.sdf import ExactSDF
 from flexgrasp.metrics import (
@@ -146,6 +146,40 @@ def evaluate_instance(bench, key: str, cfg: Config, models, div_ids: np.ndarray)
     return row, result.vertices[:, div_ids].astype(np.float16), picks
 
 
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict) and k != "phenotype":
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _claim_run_folder(out: Path, cfg: Config, split: str, bench_dir: Path) -> None:
+    """``out/run.json`` records the configuration, split and benchmark of the rows in
+    ``out``; a rerun with any of them changed is refused (rows of two configurations would
+    be aggregated under one label), naming what differs."""
+    mine = {"config": _flat(cfg.to_dict()), "split": split, "bench": str(Path(bench_dir))}
+    path = out / "run.json"
+    if path.is_file():
+        theirs = json.loads(path.read_text())
+        a, b = theirs.get("config", {}), mine["config"]
+        diff = []
+        for k in sorted(set(a) | set(b)):
+            if a.get(k) != b.get(k):
+                diff.append(f"{k}: {a.get(k)!r} -> {b.get(k)!r}")
+        if theirs.get("split") != split:
+            diff.append(f"split: {theirs.get('split')!r} -> {split!r}")
+        if diff:
+            raise BenchmarkError(
+                f"{out} holds rows of another run ({'; '.join(diff[:6])}); give this run its "
+                "own --out folder (rows of two configurations are never mixed)"
+            )
+        return
+    _write_atomic(path, json.dumps(mine, indent=1))
+
+
 def run_benchmark_eval(
     bench_dir: str | Path,
     out: str | Path,
@@ -161,6 +195,7 @@ def run_benchmark_eval(
     out = Path(out)
     rows_dir = out / "rows"
     rows_dir.mkdir(parents=True, exist_ok=True)
+    _claim_run_folder(out, cfg, split, Path(bench_dir))
     models = None
     rng = np.random.default_rng(0)
     div_ids = None
