@@ -117,14 +117,28 @@ def check_pickle_bytes(data: bytes, where: str, allowed_modules: tuple[str, ...]
         )
 
 
+def _read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise ModelFileError(f"cannot read {path}: {exc}") from exc
+
+
 def check_pickle_file(path: str | Path, allowed_modules: tuple[str, ...] = ()) -> None:
     """:func:`check_pickle_bytes` on a file."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise ModelFileError(f"cannot read {path}: {exc}") from exc
-    check_pickle_bytes(data, str(path), allowed_modules)
+    check_pickle_bytes(_read_bytes(path), str(path), allowed_modules)
+
+
+def _npy_dtype(f) -> np.dtype:
+    """The dtype in the header of the .npy stream ``f`` (left just after the header)."""
+    fmt = np.lib.format
+    version = fmt.read_magic(f)
+    if version == (1, 0):
+        return fmt.read_array_header_1_0(f)[2]
+    if version == (2, 0):
+        return fmt.read_array_header_2_0(f)[2]
+    return fmt._read_array_header(f, version)[2]  # 3.0 (utf-8 field names): no public reader
 
 
 def check_npz_file(path: str | Path) -> None:
@@ -136,15 +150,7 @@ def check_npz_file(path: str | Path) -> None:
         with zipfile.ZipFile(path) as z:
             for member in z.namelist():
                 with z.open(member) as f:
-                    fmt = np.lib.format
-                    version = fmt.read_magic(f)
-                    if version == (1, 0):
-                        _, _, dtype = fmt.read_array_header_1_0(f)
-                    elif version == (2, 0):
-                        _, _, dtype = fmt.read_array_header_2_0(f)
-                    else:  # 3.0 (utf-8 field names): no public reader
-                        _, _, dtype = fmt._read_array_header(f, version)
-                    if dtype.hasobject:
+                    if _npy_dtype(f).hasobject:
                         check_pickle_bytes(f.read(), f"{path} ({member})")
     except ModelFileError:
         raise
@@ -156,10 +162,7 @@ def load_pickle_file(path: str | Path):
     """A ``.pkl`` file through :class:`RestrictedUnpickler` (latin1, for Python 2 pickles);
     unreadable or refused contents raise :class:`ModelFileError` naming the file."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise ModelFileError(f"cannot read {path}: {exc}") from exc
+    data = _read_bytes(path)
     try:
         return RestrictedUnpickler(io.BytesIO(data), encoding="latin1").load()
     except Exception as exc:  # noqa: BLE001 - refused globals, truncated or not a pickle

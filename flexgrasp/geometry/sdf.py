@@ -100,9 +100,7 @@ class ExactSDF:
         else:
             # exact unsigned distance; sign from the generalized winding number (> 0.5
             # inside), robust to holes (igl's combined fast-winding mode loses ~1e-5 m)
-            dist, _, near, _ = igl.signed_distance(
-                q, self.vertices, self.faces, sign_type=igl.SIGNED_DISTANCE_TYPE_UNSIGNED
-            )
+            dist, near = self._igl_closest(q)
             inside = self.winding_number(q) > 0.5
         sd[ok] = np.where(inside, -dist, dist) - self.margin_m
         closest[ok] = near
@@ -113,9 +111,14 @@ class ExactSDF:
         p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
         if self.bvh is not None:
             return self.bvh.distance(p).astype(np.float64)
-        return igl.signed_distance(
+        return self._igl_closest(p)[0]
+
+    def _igl_closest(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """libigl (rebuilding its tree): unsigned distances (N,) and closest points (N, 3)."""
+        dist, _, near, _ = igl.signed_distance(
             p, self.vertices, self.faces, sign_type=igl.SIGNED_DISTANCE_TYPE_UNSIGNED
-        )[0]
+        )
+        return dist, near
 
     def value_and_grad(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """points (N, 3) -> (signed distance (N,), gradient (N, 3)): the gradient of a distance

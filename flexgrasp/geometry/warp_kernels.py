@@ -249,50 +249,43 @@ class MeshBVH:
             points=self._points, indices=self._indices, support_winding_number=True
         )
 
-    def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """points (N, 3) finite -> (unsigned distance (N,), inside (N,) bool, closest (N, 3))."""
+    def _run(self, kernel, points: np.ndarray, outputs: list, min_items: int) -> None:
+        """``kernel(mesh, points, *extra, *outputs)`` over the points (N, 3), split over the
+        cores from ``min_items`` points; ``outputs``: torch tensors (N, ...) or (N, 3) vec3."""
         wp = self._wp
         p = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3))
-        n = len(p)
-        dist = torch.empty(n, dtype=torch.float32)
-        inside = torch.empty(n, dtype=torch.int32)
-        closest = torch.empty(n, 3, dtype=torch.float32)
+        extra = [self.accuracy] if kernel is self._kernel else []
+
+        def as_warp(t: torch.Tensor):
+            return wp.from_torch(t, dtype=wp.vec3) if t.dim() == 2 else wp.from_torch(t)
 
         def launch(lo: int, hi: int) -> None:
             wp.launch(
-                self._kernel,
+                kernel,
                 dim=hi - lo,
-                inputs=[self._mesh.id, wp.from_torch(p[lo:hi], dtype=wp.vec3), self.accuracy],
-                outputs=[
-                    wp.from_torch(dist[lo:hi]),
-                    wp.from_torch(inside[lo:hi]),
-                    wp.from_torch(closest[lo:hi], dtype=wp.vec3),
-                ],
+                inputs=[self._mesh.id, wp.from_torch(p[lo:hi], dtype=wp.vec3), *extra],
+                outputs=[as_warp(t[lo:hi]) for t in outputs],
                 device="cpu",
             )
 
-        if n:  # a winding number costs microseconds: worth two threads from 1,000 points
-            _launch_split(launch, n, min_items=1000)
+        if len(p):
+            _launch_split(launch, len(p), min_items=min_items)
+
+    def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """points (N, 3) finite -> (unsigned distance (N,), inside (N,) bool, closest (N, 3))."""
+        n = len(np.reshape(points, (-1, 3)))
+        dist = torch.empty(n, dtype=torch.float32)
+        inside = torch.empty(n, dtype=torch.int32)
+        closest = torch.empty(n, 3, dtype=torch.float32)
+        # a winding number costs microseconds: worth two threads from 1,000 points
+        self._run(self._kernel, points, [dist, inside, closest], min_items=1000)
         return dist.numpy(), inside.numpy().astype(bool), closest.numpy()
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """points (N, 3) finite -> unsigned distance (N,) to the closest point: no winding
         number, ~5x cheaper than :meth:`query`."""
-        wp = self._wp
-        p = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3))
-        dist = torch.empty(len(p), dtype=torch.float32)
-
-        def launch(lo: int, hi: int) -> None:
-            wp.launch(
-                self._distance_kernel,
-                dim=hi - lo,
-                inputs=[self._mesh.id, wp.from_torch(p[lo:hi], dtype=wp.vec3)],
-                outputs=[wp.from_torch(dist[lo:hi])],
-                device="cpu",
-            )
-
-        if len(p):
-            _launch_split(launch, len(p), min_items=2000)
+        dist = torch.empty(len(np.reshape(points, (-1, 3))), dtype=torch.float32)
+        self._run(self._distance_kernel, points, [dist], min_items=2000)
         return dist.numpy()
 
 
