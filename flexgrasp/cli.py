@@ -461,7 +461,7 @@ def eval_bench_cmd(
     bench: Path = typer.Argument(..., help="ReplicaGrasp-format folder (flexgrasp bench build)."),
     out: Path = typer.Option(..., "--out", help="Output folder of this run."),
     split: Split = typer.Option(Split.val, help="Benchmark split."),
-    limit: int | None = typer.Option(None, help="Only the first N instances of the split."),
+    limit: int | None = typer.Option(None, min=1, help="Only the first N instances of the split."),
     objects: Path | None = typer.Option(
         None,
         help="Folder of object meshes {name}.ply "
@@ -499,7 +499,15 @@ def eval_bench_cmd(
                 )
             bar.update(task, completed=done, total=total, last=last)
 
-        metrics = run_benchmark_eval(bench, out, cfg, split.value, limit, objects, progress)
+        try:
+            metrics = run_benchmark_eval(bench, out, cfg, split.value, limit, objects, progress)
+        except KeyboardInterrupt:
+            done = len(list((out / "rows").glob("*.json")))
+            console.print(
+                f"[yellow]interrupted[/yellow]: {done} finished instances are kept in "
+                f"{out}/rows; the same command goes on from there"
+            )
+            raise typer.Exit(EXIT_INTERRUPTED) from None
     console.print_json(json.dumps({k: v for k, v in metrics.items() if k != "by_sigma_mm"}))
     console.print(
         f"wrote {out}/: rows.jsonl, metrics.json, table.md, table.csv, by_height.png, sigma.png"

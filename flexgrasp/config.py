@@ -13,7 +13,11 @@ combinations) before any model loads.
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import math
 import os
+import re
+import typing
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
@@ -194,6 +198,231 @@ class EvalConfig:
     sigma: float = 1e-6
 
 
+#: the largest YAML file read (a scene or a configuration is a few kB)
+MAX_YAML_BYTES = 16 * 2**20
+
+
+def parse_yaml_text(text: str, error: type[Exception], where: str) -> Any:
+    """``yaml.safe_load`` whose every failure is an ``error`` naming ``where``: invalid
+    YAML, tags that would build Python objects, nesting deep enough to exhaust the stack."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise error(f"{where}: not valid YAML ({' '.join(str(exc).split())})") from None
+    except RecursionError:
+        raise error(f"{where}: nested too deeply to be a scene or a configuration") from None
+
+
+def read_yaml_file(path: str | Path, error: type[Exception], what: str) -> Any:
+    """The YAML in ``path`` (UTF-8, at most :data:`MAX_YAML_BYTES`), or an ``error`` saying
+    what is wrong with the file: missing, a folder, unreadable, too long a name, not UTF-8,
+    not YAML."""
+    path = Path(path)
+    try:
+        if not path.exists():
+            raise error(f"{what} not found: {path}")
+        if not path.is_file():
+            raise error(f"{path}: is not a file (a {what} is a YAML file)")
+        if path.stat().st_size > MAX_YAML_BYTES:
+            raise error(f"{path}: {path.stat().st_size} bytes is too large for a {what}")
+        raw = path.read_bytes()
+    except OSError as exc:  # a name too long, no permission, ...
+        raise error(f"{what} {str(path)[:80]!r} cannot be read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not UTF-8 text (byte {exc.start}); save it as UTF-8") from None
+    return parse_yaml_text(text, error, str(path))
+
+
+class Gender(StrEnum):
+    """The SMPL-X model files: SMPLX_NEUTRAL.npz, SMPLX_MALE.npz, SMPLX_FEMALE.npz."""
+
+    neutral = "neutral"
+    male = "male"
+    female = "female"
+
+
+CHOICES["models.smplx_gender"] = Gender
+SECTIONS: dict[str, type] = {
+    "models": ModelsConfig,
+    "priors": PriorsConfig,
+    "geometry": GeometryConfig,
+    "search": SearchConfig,
+    "eval": EvalConfig,
+}
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """The closed range ``[low, high]`` a number must lie in (``low`` excluded when
+    ``open_low``: a voxel or a divisor of 0 is no size)."""
+
+    low: float
+    high: float
+    open_low: bool = False
+
+    def __contains__(self, x: float) -> bool:
+        return (self.low < x if self.open_low else self.low <= x) and x <= self.high
+
+    def __str__(self) -> str:
+        def show(x: float) -> str:
+            return str(int(x)) if float(x).is_integer() else f"{x:g}"
+
+        return f"{'(' if self.open_low else '['}{show(self.low)}, {show(self.high)}]"
+
+
+_COUNT, _ITER, _WEIGHT, _SCALE = Bounds(1, 1e5), Bounds(0, 1e5), Bounds(0, 1e9), Bounds(0, 1e3)
+#: dotted key -> the range of every number in it (a list's items, a mapping's values); a
+#: test checks that each numeric setting has one
+BOUNDS: dict[str, Bounds] = {
+    "models.phenotype": Bounds(0, 1),
+    "models.subsample_vertices": Bounds(16, 1e5),
+    "geometry.obstacle_margin_m": Bounds(0, 0.1),
+    "geometry.sdf_voxel_m": Bounds(0.0005, 0.2),
+    "geometry.sdf_padding_m": Bounds(0, 2),
+    "geometry.sdf_max_voxels": Bounds(1e3, 1e9),  # 1e9 float32 voxels: 4 GB
+    "geometry.sdf_refine_m": Bounds(0, 0.5),
+    "search.latents": _COUNT,
+    "search.iters": _ITER,
+    "search.keep": Bounds(1, 1e4),
+    "search.prune_iters": _ITER,
+    "search.z_dim": Bounds(1, 4096),
+    "search.hidden": Bounds(1, 8192),
+    "search.lr_z": Bounds(0, 10),
+    "search.lr_mlp": Bounds(0, 10),
+    "search.lr_drop_iter": _ITER,
+    "search.lr_drop_factor": Bounds(0, 1e6, open_low=True),
+    "search.scale_pose_latent": _SCALE,
+    "search.scale_transl": _SCALE,
+    "search.scale_angle": _SCALE,
+    "search.scale_grasp_latent": _SCALE,
+    "search.grad_scale_transl": _SCALE,
+    "search.grad_scale_pose_latent": _SCALE,
+    "search.w_hand_match": _WEIGHT,
+    "search.w_obstacle": _WEIGHT,
+    "search.w_gaze": _WEIGHT,
+    "search.w_free_arm": _WEIGHT,
+    "search.w_balance": _WEIGHT,
+    "search.w_flat_feet": _WEIGHT,
+    "search.w_effort": _WEIGHT,
+    "search.wrist_weight": _SCALE,
+    "search.hand_match_vertices": Bounds(0, 1e5),
+    "search.grasp_refine_iters": Bounds(0, 20),
+    "search.grasp_refine_from_iter": _ITER,
+    "search.init_transl_radius_m": Bounds(0, 5, open_low=True),
+    "search.init_min_distance_m": Bounds(0, 5),
+    "search.init_yaw_spread_rad": Bounds(0, 6.2832),
+    "search.init_head_gain": Bounds(0, 10),
+    "search.ranking_draws": Bounds(1, 1e7),
+    "search.cmaes_population": Bounds(2, 1e4),  # CMA-ES needs two to estimate a spread
+    "search.cmaes_generations": Bounds(1, 1e5),
+    "search.max_hand_residual_mm": Bounds(0, 1000, open_low=True),
+    "search.seed": Bounds(0, 2**32 - 1),
+    "eval.sigma": Bounds(0, 0.01, open_low=True),  # m^2: up to 10 cm
+}
+_DEVICE = re.compile(r"cpu|cuda(:\d{1,2})?|mps")
+
+
+def _closest(name: str, known: list[str]) -> str:
+    close = difflib.get_close_matches(str(name), known, n=1, cutoff=0.5)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _number(dotted: str, value: Any, kind: type, source: str) -> int | float:
+    """``value`` as an int or float of :data:`BOUNDS`'s range, or a :class:`ConfigError`.
+
+    Integers may come as ``300.0``, floats as text (YAML 1.1 reads ``4e-6`` as a string)."""
+    what = "an integer" if kind is int else "a number"
+    bad = ConfigError(
+        f"{source}: '{dotted}' must be {what} in {BOUNDS[dotted]}, got {_shown(value)}"
+    )
+    if isinstance(value, bool):
+        raise bad
+    if isinstance(value, str) and kind is float:
+        try:
+            value = float(value)
+        except ValueError:
+            raise bad from None
+    if not isinstance(value, (int, float)):
+        raise bad
+    try:
+        number = float(value)
+    except OverflowError:  # a 400-digit integer
+        raise bad from None
+    if not math.isfinite(number) or number not in BOUNDS[dotted]:
+        raise bad
+    if kind is int:
+        if not number.is_integer():
+            raise bad
+        return int(value)
+    return number
+
+
+def checked_value(dotted: str, value: Any, source: str = "option") -> Any:
+    """``value`` for setting ``dotted`` converted to the setting's type, or a
+    :class:`ConfigError` saying what the setting takes: the type (integers where counts),
+    the range (:data:`BOUNDS`), the choices (:data:`CHOICES`)."""
+    section, key = dotted.split(".")
+    hint = typing.get_type_hints(SECTIONS[section])[key]
+    args = typing.get_args(hint)
+    optional = type(None) in args
+    if optional:
+        (hint,) = [a for a in args if a is not type(None)]
+    if value is None:
+        if optional:
+            return None
+        raise ConfigError(f"{source}: '{dotted}' needs a value")
+    if dotted in CHOICES:
+        choices = CHOICES[dotted]
+        try:
+            return choices(value).value
+        except ValueError:
+            raise ConfigError(
+                f"{source}: '{dotted}' must be one of {[c.value for c in choices]}, "
+                f"got {_shown(value)}"
+            ) from None
+    origin = typing.get_origin(hint)
+    if origin is list:
+        if not isinstance(value, (list, tuple)) or len(value) > 1000:
+            raise ConfigError(
+                f"{source}: '{dotted}' must be a list of integers, got {_shown(value)}"
+            )
+        return [_number(dotted, v, int, source) for v in value]
+    if origin is dict:
+        known = list(MEAN_ADULT_PHENOTYPE)
+        if not isinstance(value, dict):
+            raise ConfigError(f"{source}: '{dotted}' must be a mapping, e.g. {{height: 0.5}}")
+        for k in value:
+            if k not in known:
+                raise ConfigError(
+                    f"{source}: unknown key '{k}' in '{dotted}'{_closest(k, known)}; known: {known}"
+                )
+        return {k: _number(dotted, v, float, source) for k, v in value.items()}
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{source}: '{dotted}' must be true or false, got {_shown(value)}")
+        return value
+    if hint in (int, float):
+        return _number(dotted, value, hint, source)
+    if hint is str:
+        if dotted == "models.device" and not (isinstance(value, str) and _DEVICE.fullmatch(value)):
+            raise ConfigError(
+                f"{source}: 'models.device' must be cpu, cuda or cuda:N, got {_shown(value)}"
+            )
+        if not isinstance(value, str):
+            raise ConfigError(f"{source}: '{dotted}' must be text, got {_shown(value)}")
+        if len(value) > 4096:
+            raise ConfigError(f"{source}: '{dotted}' is {len(value)} characters long")
+        return value
+    raise AssertionError(f"no check for {dotted} of type {hint}")  # a new kind of setting
+
+
 class Preset(StrEnum):
     """Named bundles of settings: ``paper`` (the defaults) or ``fast``."""
 
@@ -237,10 +466,10 @@ class Config:
     def from_dict(cls, data: dict[str, Any], source: str = "<dict>") -> Config:
         cfg = cls()
         for section, values in (data or {}).items():
-            if not hasattr(cfg, section):
+            if section not in SECTIONS:
                 raise ConfigError(
-                    f"{source}: unknown section '{section}'; "
-                    f"expected one of {[f.name for f in dataclasses.fields(cls)]}"
+                    f"{source}: unknown section '{section}'{_closest(section, list(SECTIONS))}; "
+                    f"expected one of {list(SECTIONS)}"
                 )
             if not isinstance(values, dict):
                 raise ConfigError(f"{source}: section '{section}' must be a mapping")
@@ -250,13 +479,7 @@ class Config:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> Config:
-        path = Path(path)
-        if not path.is_file():
-            raise ConfigError(f"config file not found: {path}")
-        try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{path}: not valid YAML ({exc})") from exc
+        data = read_yaml_file(path, ConfigError, "config file") or {}
         if not isinstance(data, dict):
             raise ConfigError(f"{path}: the top level must be a mapping of sections")
         return cls.from_dict(data, source=str(path))
@@ -273,7 +496,9 @@ class Config:
             if "=" not in item:
                 raise ConfigError(f"override '{item}' must look like section.key=value")
             key, raw = item.split("=", 1)
-            cfg._set(key.strip(), yaml.safe_load(raw), "override")
+            cfg._set(
+                key.strip(), parse_yaml_text(raw, ConfigError, f"override '{item}'"), "override"
+            )
         return cfg
 
     def with_preset(self, name: str) -> Config:
@@ -293,22 +518,20 @@ class Config:
 
     def check(self) -> None:
         """Raise :class:`ConfigError` for values no search can run with (before any model
-        loads: a wrong setting costs no waiting)."""
-        for dotted, choices in CHOICES.items():
-            section, key = dotted.split(".")
-            value = getattr(getattr(self, section), key)
-            if value not in {c.value for c in choices}:
-                raise ConfigError(
-                    f"{dotted} must be one of {[c.value for c in choices]}, got {value!r}"
-                )
+        loads: a wrong setting costs no waiting). Every value is checked again (one may have
+        been set behind the configuration's back), then their combinations."""
+        for section, cls in SECTIONS.items():
+            for f in dataclasses.fields(cls):
+                dotted = f"{section}.{f.name}"
+                value = getattr(getattr(self, section), f.name)
+                checked_value(dotted, value, "configuration")
         s = self.search
-        for name in ("latents", "keep", "z_dim", "hidden"):
-            if getattr(s, name) < 1:
-                raise ConfigError(f"search.{name} must be at least 1, got {getattr(s, name)}")
-        if s.iters < 0:
-            raise ConfigError(f"search.iters must be >= 0, got {s.iters}")
         if s.keep > s.latents and s.method == SearchMethod.flex:
             raise ConfigError(f"search.keep ({s.keep}) cannot exceed search.latents ({s.latents})")
+        if s.keep > s.ranking_draws and s.method == SearchMethod.ranking:
+            raise ConfigError(
+                f"search.keep ({s.keep}) cannot exceed search.ranking_draws ({s.ranking_draws})"
+            )
         dev = self.models.device
         if dev.startswith("cuda"):
             import torch  # only here: the configuration itself needs no torch
@@ -325,26 +548,12 @@ class Config:
         section, key = parts
         obj = getattr(self, section, None)
         if obj is None or not dataclasses.is_dataclass(obj):
-            raise ConfigError(f"{source}: unknown section '{section}'")
-        names = {f.name: f for f in dataclasses.fields(obj)}
+            close = _closest(section, [f.name for f in dataclasses.fields(self)])
+            raise ConfigError(f"{source}: unknown section '{section}'{close}")
+        names = [f.name for f in dataclasses.fields(obj)]
         if key not in names:
+            close = _closest(key, names)
             raise ConfigError(
-                f"{source}: unknown key '{section}.{key}'; known keys: {sorted(names)}"
+                f"{source}: unknown key '{section}.{key}'{close}; known keys: {sorted(names)}"
             )
-        current = getattr(obj, key)
-        if dotted in CHOICES:
-            choices = CHOICES[dotted]
-            try:
-                value = choices(value).value
-            except ValueError:
-                raise ConfigError(
-                    f"{source}: '{dotted}' must be one of {[c.value for c in choices]}, "
-                    f"got {value!r}"
-                ) from None
-        if isinstance(current, bool) and not isinstance(value, bool):
-            raise ConfigError(f"{source}: '{dotted}' must be true or false, got {value!r}")
-        if isinstance(current, (int, float)) and not isinstance(current, bool):
-            if not isinstance(value, (int, float)) or isinstance(value, bool):
-                raise ConfigError(f"{source}: '{dotted}' must be a number, got {value!r}")
-            value = type(current)(value) if isinstance(current, float) else value
-        setattr(obj, key, value)
+        setattr(obj, key, checked_value(dotted, value, source))

@@ -29,19 +29,31 @@ from typing import Any
 
 import numpy as np
 import trimesh
-import yaml
 from scipy.spatial.transform import Rotation
 
+from flexgrasp.config import read_yaml_file
 from flexgrasp.data import DEMO_SCENE
 from flexgrasp.data.objects import GRAB_OBJECTS, load_object
 from flexgrasp.errors import FlexgraspError, MeshError
-from flexgrasp.geometry.mesh_io import UNIT_SCALE, load_mesh, validate_mesh
+from flexgrasp.geometry.mesh_io import (
+    MAX_EXTENT_M,
+    MIN_EXTENT_M,
+    UNIT_SCALE,
+    load_mesh,
+    oriented_extents,
+    validate_mesh,
+)
 from flexgrasp.geometry.sampling import fibonacci_sphere
 
 #: limits of what the embedded right hand can hold and a standing adult can reach
 MAX_GRIP_WIDTH_M = 0.16  # the object's smallest side must fit in the hand
 MAX_OBJECT_EXTENT_M = 0.80  # its largest side must be something one hand lifts
 MAX_REACH_HEIGHT_M = 2.20  # the object's lowest point must be at most this high
+#: the body stands within this of the object, horizontally (arm, shoulder and a lean)
+MAX_REACH_DISTANCE_M = 1.30
+#: every coordinate of a scene within this of the origin: float32 (the search's precision)
+#: spaces numbers 0.06 mm apart at 1 km, finer than the 1 mm contact threshold
+MAX_COORD_M = 1000.0
 
 
 class SceneError(FlexgraspError, ValueError):
@@ -118,17 +130,33 @@ def _rotation(entry: dict, where: str) -> np.ndarray:
     return Rotation.from_euler("xyz", angles, degrees=True).as_matrix()
 
 
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _vector(entry: dict, key: str, where: str, default=None) -> np.ndarray:
     value = entry.get(key, default)
     if value is None:
         raise SceneError(f"{where}: '{key}' is missing")
     try:
         out = np.asarray(value, dtype=np.float64).reshape(3)
-    except (TypeError, ValueError):
-        raise SceneError(f"{where}: '{key}' must be three numbers, got {value!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise SceneError(f"{where}: '{key}' must be three numbers, got {_shown(value)}") from None
     if not np.isfinite(out).all():
-        raise SceneError(f"{where}: '{key}' must be finite, got {value!r}")
+        raise SceneError(f"{where}: '{key}' must be finite, got {_shown(value)}")
     return out
+
+
+def _mesh_path(value: Any, base: Path, where: str) -> Path:
+    """The mesh file an entry names (``~`` expanded, relative to the scene file)."""
+    if not isinstance(value, str) or not value.strip():
+        raise SceneError(f"{where}: 'mesh' must be a file name, got {_shown(value)}")
+    try:
+        path = Path(value).expanduser()
+    except RuntimeError:  # ~user that does not exist
+        raise SceneError(f"{where}: cannot expand '{value[:80]}': no such home folder") from None
+    return path if path.is_absolute() else base / path
 
 
 def _place(mesh: trimesh.Trimesh, entry: dict, scale: float, where: str, center: bool):
@@ -151,8 +179,7 @@ def _entry_mesh(entry: Any, base: Path, units: str, where: str) -> tuple[trimesh
     kind = kinds[0]
     scale = UNIT_SCALE[units]
     if kind == "mesh":
-        path = Path(str(entry["mesh"])).expanduser()
-        path = path if path.is_absolute() else base / path
+        path = _mesh_path(entry["mesh"], base, where)
         try:
             mesh = load_mesh(path, units=units)
         except MeshError as exc:
@@ -161,12 +188,19 @@ def _entry_mesh(entry: Any, base: Path, units: str, where: str) -> tuple[trimesh
     if kind == "grab":
         name = str(entry["grab"])
         if name not in GRAB_OBJECTS:
-            raise SceneError(f"{where}: unknown GRAB object '{name}'; known: {GRAB_OBJECTS}")
+            close = difflib.get_close_matches(name, GRAB_OBJECTS, n=1, cutoff=0.5)
+            hint = f"did you mean '{close[0]}'? " if close else ""
+            raise SceneError(
+                f"{where}: unknown GRAB object '{name[:80]}'; {hint}known: {GRAB_OBJECTS}"
+            )
         mesh = load_object(name).copy()  # already metres: not scaled by the file's units
         return validate_mesh(mesh, name=f"GRAB {name}"), name
     size = _vector(entry, "box", where) * scale
-    if (size <= 0).any():
-        raise SceneError(f"{where}: box sides must be positive, got {entry['box']!r}")
+    if (size <= 0).any() or size.max() < MIN_EXTENT_M or size.max() > MAX_EXTENT_M:
+        raise SceneError(
+            f"{where}: box sides must be positive with the largest in "
+            f"{MIN_EXTENT_M}-{MAX_EXTENT_M} m, got {_shown(entry['box'])} {units}"
+        )
     return trimesh.creation.box(extents=size), "box"
 
 
@@ -176,8 +210,10 @@ def scene_from_dict(data: dict, base: Path | None = None, source: str = "<scene>
         raise SceneError(f"{source}: the top level must be a mapping with 'object'")
     base = Path(base or ".")
     units = data.get("units", "m")
-    if units not in UNIT_SCALE:
-        raise SceneError(f"{source}: unknown units '{units}'; use one of {sorted(UNIT_SCALE)}")
+    if not isinstance(units, str) or units not in UNIT_SCALE:
+        raise SceneError(
+            f"{source}: unknown units {_shown(units)}; use one of {sorted(UNIT_SCALE)}"
+        )
     _unknown_keys(data, TOP_KEYS, source)
     if "object" not in data:
         raise SceneError(f"{source}: 'object' is missing (the mesh to grasp)")
@@ -194,19 +230,23 @@ def scene_from_dict(data: dict, base: Path | None = None, source: str = "<scene>
         w = f"{source}: obstacles[{i}]"
         mesh, _ = _entry_mesh(entry, base, units, w)
         obstacles.append(_place(mesh, entry, UNIT_SCALE[units], w, center=False))
-    name = str(data.get("name") or (Path(source).stem if source != "<scene>" else "scene"))
-    return Scene(obj, obstacles, name=name, source=source, object_name=object_name)
+    for what, mesh in [("object", obj)] + [(f"obstacles[{i}]", m) for i, m in enumerate(obstacles)]:
+        far = float(np.abs(mesh.bounds).max())
+        if far > MAX_COORD_M:
+            raise SceneError(
+                f"{source}: {what} reaches {far:.3g} m from the origin; keep the scene within "
+                f"{MAX_COORD_M:g} m of it (move the file's positions, or check its units)"
+            )
+    name = data.get("name") or (Path(source).stem if source != "<scene>" else "scene")
+    if not isinstance(name, (str, int, float)) or len(str(name)) > 200:
+        raise SceneError(f"{source}: 'name' must be a short text, got {_shown(name)}")
+    return Scene(obj, obstacles, name=str(name), source=source, object_name=object_name)
 
 
 def load_scene(path: str | Path) -> Scene:
     """Read a scene YAML file (see the module docstring)."""
     path = Path(path)
-    if not path.is_file():
-        raise SceneError(f"scene file not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise SceneError(f"{path}: not a valid YAML scene ({exc})") from None
+    data = read_yaml_file(path, SceneError, "scene file")
     return scene_from_dict(data, base=path.parent, source=str(path))
 
 
@@ -224,7 +264,7 @@ def _enclosed(obstacle_sd, center: np.ndarray, rays: int = 256, reach_m: float =
 def check_object(scene: Scene) -> str | None:
     """Why no human can grasp this object, whatever surrounds it (size, height), or None."""
     obj = scene.object_mesh
-    extents = np.sort(obj.bounding_box_oriented.primitive.extents)
+    extents = oriented_extents(obj.vertices)
     if extents[0] > MAX_GRIP_WIDTH_M or extents[-1] > MAX_OBJECT_EXTENT_M:
         return (
             f"the object ({' x '.join(f'{e:.2f}' for e in extents)} m) is larger than a hand can "
@@ -254,7 +294,36 @@ def check_surroundings(scene: Scene, obstacle_sd) -> str | None:
             "the object is enclosed by obstacles (a closed container?): every direction "
             "from it is blocked"
         )
+    nearest = _nearest_standing_m(obstacle_sd, scene.object_center)
+    if nearest > MAX_REACH_DISTANCE_M:
+        where = "nowhere" if np.isinf(nearest) else f"{nearest:.2f} m away"
+        return (
+            f"no floor to stand on within {MAX_REACH_DISTANCE_M} m of the object (horizontally): "
+            f"the nearest spot clear of obstacles from the floor to 1.3 m is {where}"
+        )
     return None
+
+
+def _nearest_standing_m(
+    obstacle_sd, center: np.ndarray, clearance_m: float = 0.10, search_m: float = 3.0
+) -> float:
+    """Horizontal distance (m) from ``center`` to the nearest floor spot where a body's
+    column (``clearance_m`` radius, 0.1-1.3 m high) is clear of obstacles; inf if none within
+    ``search_m``. Rings 5 cm apart, 72 directions each."""
+    radii = np.arange(0.05, search_m + 1e-9, 0.05)
+    phi = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    heights = np.array([0.1, 0.5, 0.9, 1.3])
+    xy = center[:2] + radii[:, None, None] * np.stack([np.cos(phi), np.sin(phi)], -1)[None]
+    pts = np.concatenate(
+        [
+            np.broadcast_to(xy[:, :, None, :], (*xy.shape[:2], len(heights), 2)),
+            np.broadcast_to(heights[None, None, :, None], (*xy.shape[:2], len(heights), 1)),
+        ],
+        -1,
+    )
+    clear = (obstacle_sd(pts.reshape(-1, 3)).reshape(pts.shape[:3]) > clearance_m).all(2)
+    ring = np.flatnonzero(clear.any(1))
+    return float(radii[ring[0]]) if len(ring) else float("inf")
 
 
 __all__ = [

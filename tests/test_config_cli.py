@@ -26,7 +26,7 @@ def test_yaml_and_overrides(tmp_path):
     assert Config().search.latents == 500  # overrides do not leak into defaults
     with pytest.raises(ConfigError, match="unknown key 'search.itres'"):
         Config().with_overrides(["search.itres=3"])
-    with pytest.raises(ConfigError, match="must be a number"):
+    with pytest.raises(ConfigError, match="must be an integer"):
         Config().with_overrides(["search.iters=many"])
     p.write_text("searhc: {}\n")
     with pytest.raises(ConfigError, match="unknown section"):
@@ -48,7 +48,7 @@ def test_choices_are_checked_where_they_are_set():
         Config().with_overrides(["models.backend=smpl"])
     cfg = Config()
     cfg.search.ablation = "no_hands"  # set behind the configuration's back
-    with pytest.raises(ConfigError, match="search.ablation must be one of"):
+    with pytest.raises(ConfigError, match="'search.ablation' must be one of"):
         cfg.check()
 
 

@@ -216,7 +216,7 @@ def test_scene_file_errors(tmp_path):
         load_scene(tmp_path / "missing.yaml")
     bad = tmp_path / "bad.yaml"
     bad.write_text("object: [unclosed\n")
-    with pytest.raises(SceneError, match="not a valid YAML"):
+    with pytest.raises(SceneError, match="not valid YAML"):
         load_scene(bad)
     bad.write_text("object:\n  mesh: nothere.ply\n  position: [0, 0, 1]\n")
     with pytest.raises(SceneError, match="nothere.ply: file not found"):

@@ -189,7 +189,11 @@ def run_benchmark_eval(
     objects_dir: str | Path | None = None,
     progress: Callable[[int, int, dict | None], None] | None = None,
 ) -> dict:
-    """Evaluate ``cfg``'s search method on a split; resumable. Returns the aggregate."""
+    """Evaluate ``cfg``'s search method on a split; resumable. Returns the aggregate.
+
+    Each instance's row is written whole (a temporary file renamed into place) once its
+    search has finished; a rerun into ``out`` skips the rows there. Ctrl-C raises
+    ``KeyboardInterrupt`` without writing the row of the instance it cut."""
     bench = ReplicaGraspSet(bench_dir, objects_dir)
     keys = bench.keys(split)[: limit or None]
     out = Path(out)
@@ -209,6 +213,8 @@ def run_benchmark_eval(
             models = Models.load(cfg)
             div_ids = np.sort(rng.choice(models.body.num_vertices, DIV_VERTICES, replace=False))
         row, sub, picks = evaluate_instance(bench, key, cfg, models, div_ids)
+        if row["interrupted"]:  # a row of a cut search would be reused as if complete
+            raise KeyboardInterrupt
         tmp = rows_dir / f".{key}.tmp.npz"
         extra = {k: v.astype(np.float16) if v.ndim else v for k, v in (picks or {}).items()}
         np.savez_compressed(tmp, vertices=sub, **extra)

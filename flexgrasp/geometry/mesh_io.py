@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from flexgrasp.errors import MeshError
 
@@ -26,6 +28,13 @@ def load_mesh(path: str | Path, units: str = "m") -> trimesh.Trimesh:
     path = Path(path)
     if units not in UNIT_SCALE:
         raise MeshError(f"{path}: unknown units '{units}'; use one of {sorted(UNIT_SCALE)}")
+    try:
+        return _load_mesh(path, units)
+    except OSError as exc:  # a name too long, no permission, a file that vanished
+        raise MeshError(f"mesh file {str(path)[:80]!r} cannot be read: {exc.strerror}") from None
+
+
+def _load_mesh(path: Path, units: str) -> trimesh.Trimesh:
     if not path.exists():
         raise MeshError(f"{path}: file not found")
     if path.is_dir():
@@ -91,12 +100,91 @@ def validate_mesh(
             f"({MIN_EXTENT_M}-{MAX_EXTENT_M} m); "
             "set the right units (m, cm or mm)"
         )
-    out = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
-    out.merge_vertices()  # STL and some OBJ exports are triangle soups
-    if not out.is_watertight:
+    merged = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+    merged.merge_vertices()  # STL and some OBJ exports are triangle soups
+    vertices, faces = np.asarray(merged.vertices), np.asarray(merged.faces)
+    faces, flipped, parts, watertight = orient_outward(vertices, faces)
+    if flipped:
+        warnings.warn(
+            f"{name}: {flipped} of {parts} parts were inside out (faces wound clockwise seen "
+            "from outside); flipped them so that their inside counts as inside",
+            stacklevel=2,
+        )
+    if not watertight:
         warnings.warn(
             f"{name}: mesh is not watertight; inside/outside is decided by the generalized "
             "winding number, which copes with holes",
             stacklevel=2,
         )
-    return out
+    return trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+
+
+def orient_outward(
+    vertices: np.ndarray, faces: np.ndarray, open_share: float = 0.2
+) -> tuple[np.ndarray, int, int, bool]:
+    """Flip the parts of a mesh that are inside out.
+
+    A part (vertex-connected component) is inside out when its signed volume (divergence
+    theorem, about the part's centroid) is negative. That volume is exact for a closed part;
+    for an open one (furniture panels, a box without a back) it depends on the missing
+    faces, so an open part is flipped only when its volume is below ``-open_share`` times
+    its bounding box's: a flat panel (volume ~0) stays as it is.
+
+    vertices (V, 3), faces (F, 3) -> (faces (F, 3), parts flipped, parts, every edge shared
+    by exactly two faces). Linear in the faces but for one sort of the edges (~4 s at 2.6M
+    faces).
+    """
+    n = len(vertices)
+    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, first, inverse, counts = np.unique(
+        edges[:, 0] * n + edges[:, 1], return_index=True, return_inverse=True, return_counts=True
+    )
+    unique_edges = edges[first]
+    graph = coo_matrix(
+        (np.ones(len(unique_edges), np.int8), (unique_edges[:, 0], unique_edges[:, 1])),
+        shape=(n, n),
+    )
+    parts, label = connected_components(graph, directed=False)
+    face_part = label[faces[:, 0]]
+    is_open = np.zeros(parts, bool)
+    is_open[label[unique_edges[counts != 2, 0]]] = True
+    size = np.bincount(label, minlength=parts).astype(np.float64)
+    centroid = (
+        np.stack([np.bincount(label, vertices[:, k], minlength=parts) for k in range(3)], 1)
+        / np.maximum(size, 1)[:, None]
+    )
+    tri = vertices[faces] - centroid[face_part][:, None, :]
+    face_volume = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    volume = np.bincount(face_part, face_volume, minlength=parts)
+    order = np.argsort(label, kind="stable")
+    starts = np.flatnonzero(np.r_[True, np.diff(label[order]) != 0])
+    sorted_v = vertices[order]
+    box = np.prod(
+        np.maximum.reduceat(sorted_v, starts, axis=0)
+        - np.minimum.reduceat(sorted_v, starts, axis=0),
+        axis=1,
+    )
+    flip = (volume < 0) & (~is_open | (volume < -open_share * box))
+    if flip.any():
+        faces = faces.copy()
+        rows = flip[face_part]
+        faces[rows] = faces[rows][:, ::-1]
+    return faces, int(flip.sum()), int(parts), bool((counts == 2).all())
+
+
+def oriented_extents(vertices: np.ndarray, max_points: int = 20_000) -> np.ndarray:
+    """(3,) sides of a tight oriented bounding box of ``vertices`` (N, 3), smallest first.
+
+    trimesh's minimal box takes a minute on a 2M-face object (its hull has ~650k vertices):
+    the box's orientation is found on at most ``max_points`` vertices (seeded draw), the
+    extents are then measured on all of them, so the box always holds the whole mesh."""
+    v = np.asarray(vertices, dtype=np.float64)
+    pick = v
+    if len(v) > max_points:
+        pick = v[np.random.default_rng(0).choice(len(v), max_points, replace=False)]
+    try:
+        transform, _ = trimesh.bounds.oriented_bounds(pick)
+        local = v @ transform[:3, :3].T
+    except Exception:  # degenerate (flat) point sets: the axis-aligned box
+        local = v
+    return np.sort(np.ptp(local, axis=0))

@@ -113,7 +113,7 @@ def cmaes_search(problem: GraspProblem, progress: Progress | None = None) -> Sea
             mean=np.zeros(len(free)),
             sigma=1.0,
             population_size=s.cmaes_population,
-            seed=s.seed * 1000 + r,
+            seed=(s.seed * 1000 + r) % 2**32,  # numpy seeds are 32-bit
         )
         for r in range(s.keep)
     ]

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from flexgrasp.config import Config
+from flexgrasp.config import Config, SearchConfig
 from flexgrasp.metrics import instance_metrics
 from flexgrasp.posture import PostureModel, aggregate_posture, posture_measures
 from flexgrasp.result import Result
@@ -145,11 +145,7 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
         reason = "the search produced no finite candidate (numerical failure)"
         feasible = False
     elif not feasible:
-        reason = (
-            f"no sample joins the body's hand to the grasp (best hand residual "
-            f"{min(r['hand_match_mm'] for r in rows):.0f} mm > {s.max_hand_residual_mm:.0f} mm): "
-            "the object is probably out of reach or blocked by obstacles"
-        )
+        reason = _unjoined_reason(min(r["hand_match_mm"] for r in rows), outcome, cfg)
     agg["seconds_per_instance"] = None  # filled in by grasp() once the timing is known
     step = max(1, len(outcome.history) // 100)
     info = {
@@ -169,6 +165,27 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
         reason=reason,
         interrupted=outcome.interrupted,
         info=info,
+    )
+
+
+def _unjoined_reason(best_mm: float, outcome: SearchOutcome, cfg: Config) -> str:
+    """Why no sample counts: what was measured, and what to try. A search lighter than the
+    paper's may simply not have converged; at the paper's size the scene is the likelier
+    cause."""
+    s, paper = cfg.search, SearchConfig()
+    said = (
+        f"no sample joins the body's hand to the grasp: the closest were {best_mm:.0f} mm apart "
+        f"(search.max_hand_residual_mm = {s.max_hand_residual_mm:g})"
+    )
+    if s.method == "flex" and (s.iters < paper.iters or s.latents < paper.latents):
+        return (
+            f"{said} after {outcome.iterations} iterations of {s.latents} latents: the search "
+            f"has probably not converged; try more --iters or --latents (the paper: "
+            f"{paper.iters} of {paper.latents}). The samples are kept (preview.png)"
+        )
+    return (
+        f"{said}: the object is probably out of reach or blocked by obstacles; the samples "
+        "are kept (preview.png)"
     )
 
 
