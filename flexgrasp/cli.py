@@ -168,13 +168,15 @@ def _run_grasp(scene_path: Path, out: Path, cfg: Config) -> int:
     """Run the search with a progress bar, write the output folder, print where to look."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from flexgrasp.scene import load_scene
+    from flexgrasp.scene import check_object, load_scene
     from flexgrasp.search import Models, grasp
 
     s = cfg.search
     scene = load_scene(scene_path)
-    with console.status("loading the human models and priors (anny's first run: 1-2 min)"):
-        models = Models.load(cfg)
+    models = None  # an object no hand can take is reported without loading any model
+    if check_object(scene) is None:
+        with console.status("loading the human models and priors (anny's first run: 1-2 min)"):
+            models = Models.load(cfg)
     total = {"flex": s.iters, "ranking": s.ranking_draws, "cmaes": s.cmaes_generations}[s.method]
     columns = [
         TextColumn("[bold]{task.description}"),

@@ -17,6 +17,7 @@ import difflib
 import math
 import os
 import re
+import reprlib
 import typing
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -211,6 +212,8 @@ def parse_yaml_text(text: str, error: type[Exception], where: str) -> Any:
         raise error(f"{where}: not valid YAML ({' '.join(str(exc).split())})") from None
     except RecursionError:
         raise error(f"{where}: nested too deeply to be a scene or a configuration") from None
+    except ValueError as exc:  # an integer of more than 4300 digits
+        raise error(f"{where}: not a usable value ({str(exc).split(';')[0]})") from None
 
 
 def read_yaml_file(path: str | Path, error: type[Exception], what: str) -> Any:
@@ -329,9 +332,15 @@ def _closest(name: str, known: list[str]) -> str:
     return f" (did you mean '{close[0]}'?)" if close else ""
 
 
+_SHORT_REPR = reprlib.Repr()
+_SHORT_REPR.maxlevel, _SHORT_REPR.maxlist, _SHORT_REPR.maxdict = 3, 6, 6
+_SHORT_REPR.maxstring, _SHORT_REPR.maxother, _SHORT_REPR.maxlong = 60, 60, 40
+
+
 def _shown(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
+    """A value as the user wrote it, cut short (nested aliases can hold billions of items)."""
+    text = _SHORT_REPR.repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _number(dotted: str, value: Any, kind: type, source: str) -> int | float:

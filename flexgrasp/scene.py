@@ -23,6 +23,7 @@ solved before any search (the search runs both).
 from __future__ import annotations
 
 import difflib
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -101,48 +102,66 @@ def _unknown_keys(given, known: tuple[str, ...], where: str) -> None:
         raise SceneError(f"{where}: unknown key '{key}'; {hint}valid keys: {list(known)}")
 
 
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _numbers(value: Any, rows: int | None = None) -> np.ndarray | None:
+    """Three numbers (``rows`` None) or ``rows`` lists of three, as float64; None for
+    anything else. Shapes are checked before numpy sees the value: YAML aliases can nest a
+    billion items in a few lines."""
+    if rows is None:
+        items = value if isinstance(value, (list, tuple)) and len(value) == 3 else None
+        if items is None or not all(_is_number(x) for x in items):
+            return None
+        try:
+            return np.array(items, dtype=np.float64)
+        except OverflowError:  # a 400-digit integer
+            return None
+    if not isinstance(value, (list, tuple)) or len(value) != rows:
+        return None
+    out = [_numbers(row) for row in value]
+    return None if any(r is None for r in out) else np.stack(out)
+
+
 def _rotation(entry: dict, where: str) -> np.ndarray:
     if "rotation_deg" in entry and "rotation_matrix" in entry:
         raise SceneError(f"{where}: give rotation_deg or rotation_matrix, not both")
     if "rotation_matrix" in entry:
-        try:
-            R = np.asarray(entry["rotation_matrix"], dtype=np.float64)
-        except (TypeError, ValueError):
-            raise SceneError(f"{where}: rotation_matrix must be 3 rows of 3 numbers") from None
+        R = _numbers(entry["rotation_matrix"], rows=3)
         if (
-            R.shape != (3, 3)
+            R is None
             or not np.isfinite(R).all()
             or not np.allclose(R @ R.T, np.eye(3), atol=1e-4)
             or np.linalg.det(R) < 0
         ):
             raise SceneError(
-                f"{where}: rotation_matrix must be a 3x3 rotation (orthonormal, determinant "
-                "+1: a mirror would turn the mesh inside out)"
+                f"{where}: rotation_matrix must be a 3x3 rotation, 3 rows of 3 numbers "
+                "(orthonormal, determinant +1: a mirror would turn the mesh inside out)"
             )
         return R
-    angles = entry.get("rotation_deg", [0.0, 0.0, 0.0])
-    try:
-        angles = np.asarray(angles, dtype=np.float64).reshape(3)
-    except (TypeError, ValueError):
-        raise SceneError(f"{where}: rotation_deg must be three numbers, got {angles!r}") from None
-    if not np.isfinite(angles).all():
-        raise SceneError(f"{where}: rotation_deg must be finite, got {angles.tolist()}")
+    angles = _vector(entry, "rotation_deg", where, [0.0, 0.0, 0.0])
     return Rotation.from_euler("xyz", angles, degrees=True).as_matrix()
 
 
+_SHORT_REPR = reprlib.Repr()
+_SHORT_REPR.maxlevel, _SHORT_REPR.maxlist, _SHORT_REPR.maxdict = 3, 6, 6
+_SHORT_REPR.maxstring, _SHORT_REPR.maxother, _SHORT_REPR.maxlong = 60, 60, 40
+
+
 def _shown(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
+    """A value as the user wrote it, cut short (nested aliases can hold billions of items)."""
+    text = _SHORT_REPR.repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _vector(entry: dict, key: str, where: str, default=None) -> np.ndarray:
     value = entry.get(key, default)
     if value is None:
         raise SceneError(f"{where}: '{key}' is missing")
-    try:
-        out = np.asarray(value, dtype=np.float64).reshape(3)
-    except (TypeError, ValueError, OverflowError):
-        raise SceneError(f"{where}: '{key}' must be three numbers, got {_shown(value)}") from None
+    out = _numbers(value)
+    if out is None:
+        raise SceneError(f"{where}: '{key}' must be three numbers, got {_shown(value)}")
     if not np.isfinite(out).all():
         raise SceneError(f"{where}: '{key}' must be finite, got {_shown(value)}")
     return out

@@ -284,8 +284,8 @@ def test_unreachable_after_search_is_marked(models):
     scene = _scene((0, 0.1, 2.1), [{"box": [0.6, 0.4, 0.02], "position": [0, 0.1, 2.04]}])
     result = grasp(scene, small(), models=models)
     assert len(result) == 4
-    if not result.feasible:
-        assert "hand residual" in result.reason
+    if not result.feasible:  # at these small settings the reason says so and what to try
+        assert "mm apart" in result.reason and "--iters" in result.reason
     for row in result.sample_metrics:
         assert row["feasible"] == (row["hand_match_mm"] <= 20.0)
 
