@@ -125,8 +125,9 @@ class Result:
                 "not replaced; give a new or empty folder"
             )
         out.parent.mkdir(parents=True, exist_ok=True)
-        for stale in out.parent.glob(f".{out.name}.partial-*"):  # left by a killed save
-            shutil.rmtree(stale, ignore_errors=True)
+        for pattern in (f".{out.name}.partial-*", f".{out.name}.replaced-*"):
+            for stale in out.parent.glob(pattern):  # left by a killed save
+                shutil.rmtree(stale, ignore_errors=True)
         tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
         tmp.mkdir()
         try:

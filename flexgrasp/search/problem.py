@@ -214,8 +214,12 @@ class GraspProblem:
             hand_pos = np.arange(n_hand)
         else:
             others = np.setdiff1d(np.arange(n_hand), vs.wrist)
-            extra = max(hand_count - len(vs.wrist), 0)
-            pick = others[farthest_point_sampling(rest[vs.right_hand[others]], extra)]
+            extra = max(hand_count - len(vs.wrist), 0)  # the wrist is always matched
+            pick = (
+                others[farthest_point_sampling(rest[vs.right_hand[others]], extra)]
+                if extra
+                else others[:0]
+            )
             hand_pos = np.union1d(vs.wrist, pick)
         self.hand_body_ids = vs.right_hand[hand_pos]
         self.hand_model_ids = torch.as_tensor(vs.hand_vertex_ids[hand_pos], device=self.device)
