@@ -262,6 +262,36 @@ def scene_from_dict(data: dict, base: Path | None = None, source: str = "<scene>
     return Scene(obj, obstacles, name=str(name), source=source, object_name=object_name)
 
 
+def validate_scene(scene: Scene) -> Scene:
+    """Raise :class:`SceneError` for a :class:`Scene` no search can use, whoever built it:
+    empty meshes, non-finite vertices, faces indexing missing vertices, coordinates further
+    than :data:`MAX_COORD_M` from the origin (``load_scene`` checks all this as it reads;
+    scenes built in Python reach the search through here)."""
+    named = [("object", scene.object_mesh)]
+    named += [(f"obstacles[{i}]", m) for i, m in enumerate(scene.obstacles)]
+    for what, mesh in named:
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise SceneError(
+                f"{scene.name}: {what} is a {type(mesh).__name__}, not a trimesh.Trimesh"
+            )
+        v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+        if len(v) == 0 or len(f) == 0:
+            raise SceneError(
+                f"{scene.name}: {what} has no {'vertices' if len(v) == 0 else 'faces'}"
+            )
+        if not np.isfinite(v).all():
+            raise SceneError(f"{scene.name}: {what} has non-finite vertex coordinates (NaN or inf)")
+        if f.min() < 0 or f.max() >= len(v):
+            raise SceneError(f"{scene.name}: {what} has faces indexing vertices that do not exist")
+        far = float(np.abs(v).max())
+        if far > MAX_COORD_M:
+            raise SceneError(
+                f"{scene.name}: {what} reaches {far:.3g} m from the origin; keep the scene within "
+                f"{MAX_COORD_M:g} m of it"
+            )
+    return scene
+
+
 def load_scene(path: str | Path) -> Scene:
     """Read a scene YAML file (see the module docstring)."""
     path = Path(path)
@@ -353,4 +383,5 @@ __all__ = [
     "check_surroundings",
     "load_scene",
     "scene_from_dict",
+    "validate_scene",
 ]

@@ -424,3 +424,21 @@ def test_cli_exit_codes_for_bad_and_infeasible_input(tmp_path):
     ]:
         code, out = _cli(*args)
         assert code == 2 and message in out and "Traceback" not in out, (args, out)
+
+
+def test_scenes_built_in_python_are_checked_before_the_search():
+    from flexgrasp.scene import Scene, SceneError, validate_scene
+    from flexgrasp.search import grasp
+
+    obj = trimesh.creation.box(extents=[0.06, 0.06, 0.1]).apply_translation([0, 0, 1])
+    shelf = trimesh.creation.box(extents=[0.8, 0.4, 0.02]).apply_translation([0, 0, 0.94])
+    validate_scene(Scene(obj, [shelf]))
+    v = np.asarray(shelf.vertices).copy()
+    v[0, 0] = np.nan
+    for bad, message in [
+        (trimesh.Trimesh(v, shelf.faces, process=False), "non-finite"),
+        (shelf.copy().apply_translation([1e5, 0, 0]), "from the origin"),
+        (trimesh.Trimesh(shelf.vertices, np.asarray(shelf.faces) + 100, process=False), "indexing"),
+    ]:
+        with pytest.raises(SceneError, match=message):
+            grasp(Scene(obj, [bad]))  # before any model loads

@@ -18,7 +18,13 @@ from flexgrasp.config import Config, SearchConfig
 from flexgrasp.metrics import instance_metrics
 from flexgrasp.posture import PostureModel, aggregate_posture, posture_measures
 from flexgrasp.result import Result
-from flexgrasp.scene import Scene, check_object, check_surroundings, load_scene
+from flexgrasp.scene import (
+    Scene,
+    check_object,
+    check_surroundings,
+    load_scene,
+    validate_scene,
+)
 from flexgrasp.search.baselines import cmaes_search, ranking_search
 from flexgrasp.search.flex import flex_search
 from flexgrasp.search.outcome import Progress, SearchOutcome
@@ -51,8 +57,7 @@ def grasp(
     """
     cfg = config or Config()
     cfg.check()
-    if not isinstance(scene, Scene):
-        scene = load_scene(scene)
+    scene = validate_scene(scene if isinstance(scene, Scene) else load_scene(scene))
     s = cfg.search
     info = {
         "method": s.method,
