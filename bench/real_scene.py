@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from flexgrasp.benchmark.sh3d import catalog_entry, load_furniture, support_heights
+from flexgrasp.benchmark.sh3d import catalog_entry, load_furniture
+from flexgrasp.benchmark.supports import support_heights
 from flexgrasp.data.objects import load_object
 from flexgrasp.scene import Scene
 

@@ -80,6 +80,12 @@ class ExportFormat(StrEnum):
     obj = "obj"
 
 
+class Furniture(StrEnum):
+    boxes = "boxes"
+    sh3d = "sh3d"
+    all = "all"
+
+
 class Split(StrEnum):
     val = "val"
     test = "test"
@@ -425,16 +431,23 @@ def bench_build_cmd(
     seed: int = typer.Option(0, help="Random seed of placements and splits."),
     objects: str | None = typer.Option(None, help="Comma-separated GRAB objects (default all)."),
     receptacles: str | None = typer.Option(None, help="Comma-separated receptacles (all)."),
-    workers: int = typer.Option(2, help="Processes simulating in parallel."),
+    workers: int = typer.Option(2, min=1, help="Processes simulating in parallel."),
+    furniture: Furniture = typer.Option(
+        Furniture.boxes,
+        help="boxes (29 receptacles built from boxes), sh3d (real furniture models of Debian's "
+        "sweethome3d-furniture, supports found on their meshes) or all.",
+    ),
 ) -> None:
     """Drop every GRAB object on every receptacle with MuJoCo (upright and fallen), keep
-    those at rest after 5 s, and write dset_info.npz, receptacles.npz and manifest.json."""
+    those at rest after 5 s, and write dset_info.npz, receptacles.npz and manifest.json.
+    The last line printed is JSON: instances, placements_at_rest, furniture_models, objects,
+    reserved_ids_used, seconds."""
     from rich.progress import Progress
 
-    from flexgrasp.benchmark.build import build_benchmark
+    from flexgrasp.benchmark.build import build_benchmark, build_summary
 
     with Progress(console=console) as bar:
-        task = bar.add_task("placing objects", total=None)
+        task = bar.add_task(f"placing objects ({furniture.value})", total=None)
         manifest = build_benchmark(
             out,
             seed,
@@ -442,6 +455,7 @@ def bench_build_cmd(
             receptacles.split(",") if receptacles else None,
             workers,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
+            furniture=furniture.value,
         )
     console.print(
         f"{manifest['kept']} of {manifest['attempted']} placements at rest "
@@ -449,6 +463,7 @@ def bench_build_cmd(
         f"object heights {manifest['height_m']['min']:.2f}-"
         f"{manifest['height_m']['max']:.2f} m; wrote {out}"
     )
+    print(json.dumps(build_summary(manifest)))
 
 
 eval_app = typer.Typer(

@@ -15,6 +15,17 @@ Scenes are written in YAML; paths are relative to the file::
       - box: [0.8, 0.4, 0.02]     # or a box of these sides, centred at position
         position: [0.0, 0.0, 0.9]
 
+or one file for the whole scene (glTF / GLB / OBJ), the object picked by its node's (or
+mesh's) name and every other part an obstacle::
+
+    scene_file: kitchen.glb       # y-up like every glTF file (up: z for a z-up file)
+    units: m
+    object:
+      scene_node: mug_01
+    obstacles:                    # optional: more, as above
+      - box: [0.8, 0.4, 0.02]
+        position: [0.0, 0.0, 0.9]
+
 ``load_scene`` raises :class:`SceneError` naming the file and the entry for anything it
 cannot use; :func:`check_object` and :func:`check_surroundings` tell why a scene cannot be
 solved before any search (the search runs both).
@@ -40,7 +51,9 @@ from flexgrasp.geometry.mesh_io import (
     MAX_EXTENT_M,
     MIN_EXTENT_M,
     UNIT_SCALE,
+    ScenePart,
     load_mesh,
+    load_scene_parts,
     oriented_extents,
     validate_mesh,
 )
@@ -87,8 +100,8 @@ class Scene:
 
 
 #: the keys of an object or obstacle entry, and of the file's top level
-ENTRY_KEYS = ("mesh", "grab", "box", "position", "rotation_deg", "rotation_matrix")
-TOP_KEYS = ("name", "units", "object", "obstacles")
+ENTRY_KEYS = ("mesh", "grab", "box", "scene_node", "position", "rotation_deg", "rotation_matrix")
+TOP_KEYS = ("name", "units", "scene_file", "up", "object", "obstacles")
 
 
 def _unknown_keys(given, known: tuple[str, ...], where: str) -> None:
@@ -223,6 +236,56 @@ def _entry_mesh(entry: Any, base: Path, units: str, where: str) -> tuple[trimesh
     return trimesh.creation.box(extents=size), "box"
 
 
+def _scene_file_parts(data: dict, base: Path, units: str, source: str) -> list[ScenePart]:
+    """The parts of the top-level ``scene_file`` (none without one)."""
+    if "scene_file" not in data:
+        if "up" in data:
+            raise SceneError(f"{source}: 'up' is the up axis of a 'scene_file'; give one")
+        return []
+    up = data.get("up")
+    if up is not None and up not in ("y", "z"):
+        raise SceneError(f"{source}: 'up' must be y (glTF's convention) or z, got {_shown(up)}")
+    path = _mesh_path(data["scene_file"], base, f"{source}: scene_file")
+    try:
+        return load_scene_parts(path, units=units, up=up)
+    except MeshError as exc:
+        raise SceneError(f"{source}: scene_file: {exc}") from None
+
+
+def _pick_node(
+    entry: dict, parts: list[ScenePart], where: str, source: str
+) -> tuple[trimesh.Trimesh, str, list[ScenePart]]:
+    """The part ``entry["scene_node"]`` names (a node's name, else a mesh's) as the object,
+    and the other parts (the obstacles)."""
+    _unknown_keys(entry, ENTRY_KEYS, where)
+    if not parts:
+        raise SceneError(
+            f"{where}: 'scene_node' picks a part of a top-level 'scene_file'; give one"
+        )
+    given = [k for k in ENTRY_KEYS if k != "scene_node" and k in entry]
+    if given:
+        raise SceneError(
+            f"{where}: a scene_node is placed by its file; remove {given} (or give a mesh, "
+            "grab or box entry instead)"
+        )
+    name = entry["scene_node"]
+    if not isinstance(name, str):
+        raise SceneError(f"{where}: 'scene_node' must be a node or mesh name, got {_shown(name)}")
+    picked = [i for i, p in enumerate(parts) if p.node == name]
+    picked = picked or [i for i, p in enumerate(parts) if p.mesh_name == name]
+    if len(picked) != 1:
+        names = sorted({p.node for p in parts})
+        close = difflib.get_close_matches(name, names + [p.mesh_name for p in parts], n=1)
+        hint = f"did you mean '{close[0]}'? " if close else ""
+        what = "no node or mesh" if not picked else f"{len(picked)} parts"
+        raise SceneError(
+            f"{where}: {what} named '{name[:80]}' in the scene file; {hint}"
+            f"nodes: {names[:40]}{' ...' if len(names) > 40 else ''}"
+        )
+    i = picked[0]
+    return parts[i].mesh, name, parts[:i] + parts[i + 1 :]
+
+
 def scene_from_dict(data: dict, base: Path | None = None, source: str = "<scene>") -> Scene:
     """A :class:`Scene` from the YAML structure of the module docstring."""
     if not isinstance(data, dict):
@@ -237,11 +300,16 @@ def scene_from_dict(data: dict, base: Path | None = None, source: str = "<scene>
     if "object" not in data:
         raise SceneError(f"{source}: 'object' is missing (the mesh to grasp)")
     where = f"{source}: object"
-    mesh, object_name = _entry_mesh(data["object"], base, units, where)
-    if "position" not in data["object"]:
-        raise SceneError(f"{where}: 'position' is missing (where its bounding-box centre goes)")
-    obj = _place(mesh, data["object"], UNIT_SCALE[units], where, center=True)
-    obstacles = []
+    parts = _scene_file_parts(data, base, units, source)
+    entry = data["object"]
+    if isinstance(entry, dict) and "scene_node" in entry:
+        obj, object_name, parts = _pick_node(entry, parts, where, source)
+    else:
+        mesh, object_name = _entry_mesh(entry, base, units, where)
+        if "position" not in entry:
+            raise SceneError(f"{where}: 'position' is missing (where its bounding-box centre goes)")
+        obj = _place(mesh, entry, UNIT_SCALE[units], where, center=True)
+    obstacles = [part.mesh for part in parts]
     entries = data.get("obstacles") or []
     if not isinstance(entries, list):
         raise SceneError(f"{source}: 'obstacles' must be a list")

@@ -112,3 +112,62 @@ def test_watertight_mesh_does_not_warn(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         load_mesh(path)
+
+
+def _y_up_room(path):
+    """A glTF of two named nodes, y up: a 2 m tall cabinet and a 10 cm cup on it."""
+    to_y_up = np.array([[1, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]], float)
+    scene = trimesh.Scene()
+    cabinet = trimesh.creation.box(extents=(0.6, 0.4, 2.0)).apply_translation((0, 0, 1.0))
+    cup = trimesh.creation.cylinder(radius=0.04, height=0.1).apply_translation((0, 0, 2.05))
+    scene.add_geometry(cabinet, node_name="cabinet", geom_name="cabinet_mesh", transform=to_y_up)
+    scene.add_geometry(cup, node_name="cup_node", geom_name="cup_mesh", transform=to_y_up)
+    scene.export(path)
+
+
+def test_a_y_up_gltf_scene_loads_upright_and_a_node_becomes_the_object(tmp_path):
+    from flexgrasp.scene import SceneError, load_scene
+
+    _y_up_room(tmp_path / "room.glb")
+    scene_file = tmp_path / "scene.yaml"
+    scene_file.write_text("scene_file: room.glb\nobject: {scene_node: cup_node}\n")
+    scene = load_scene(scene_file)
+    assert scene.object_name == "cup_node" and len(scene.obstacles) == 1
+    np.testing.assert_allclose(
+        scene.obstacles[0].bounds, [[-0.3, -0.2, 0], [0.3, 0.2, 2]], atol=1e-6
+    )
+    np.testing.assert_allclose(scene.object_mesh.bounds[:, 2], [2.0, 2.1], atol=1e-6)
+    # by the mesh's name too; a z-up reading of the same file lies on its side
+    scene_file.write_text("scene_file: room.glb\nobject: {scene_node: cup_mesh}\n")
+    assert load_scene(scene_file).object_mesh.bounds[0, 2] > 1.99
+    scene_file.write_text("scene_file: room.glb\nup: z\nobject: {scene_node: cup_node}\n")
+    assert np.ptp(load_scene(scene_file).obstacles[0].bounds[:, 2]) < 0.5
+    for text, message in [
+        ("scene_file: room.glb\nobject: {scene_node: cup_nod}\n", "did you mean 'cup_node'"),
+        (
+            "scene_file: room.glb\nobject: {scene_node: cup_node, position: [0, 0, 1]}\n",
+            "placed by its file",
+        ),
+        ("object: {scene_node: cup_node}\n", "scene_file"),
+        ("scene_file: room.glb\nup: x\nobject: {scene_node: cup_node}\n", "'up' must be y"),
+        ("scene_file: none.glb\nobject: {scene_node: cup_node}\n", "not found"),
+        ("scene_file: room.glb\nobject: {scene_nod: cup_node}\n", "did you mean 'scene_node'"),
+    ]:
+        scene_file.write_text(text)
+        with pytest.raises(SceneError, match=message):
+            load_scene(scene_file)
+
+
+def test_the_example_room():
+    from pathlib import Path
+
+    from flexgrasp.scene import check_object, load_scene
+
+    root = Path(__file__).resolve().parents[1]
+    scene = load_scene(root / "examples" / "room" / "scene.yaml")
+    assert scene.object_name == "mug_01" and len(scene.obstacles) == 9
+    bounds = np.concatenate([o.bounds for o in scene.obstacles])
+    assert bounds[:, 2].min() == pytest.approx(0.0, abs=1e-6) and bounds[
+        :, 2
+    ].max() == pytest.approx(2.5)
+    assert 1.3 < scene.object_center[2] < 1.5 and check_object(scene) is None

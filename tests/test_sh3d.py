@@ -10,8 +10,8 @@ from flexgrasp.benchmark.sh3d import (
     load_furniture,
     read_catalog,
     reserved_ids,
-    support_heights,
 )
+from flexgrasp.benchmark.supports import support_heights
 
 BOOKCASE = "Kator Legaz#full-bookcase"  # open shelves, not reserved
 
@@ -62,3 +62,83 @@ def test_support_heights_on_a_crafted_shelf():
     assert np.allclose(sorted(heights), [0.01, 0.46, 1.01], atol=1e-6)
     (outside,) = support_heights(mesh, np.array([[2.0, 0.0]]))
     assert outside == []
+
+
+def _crafted_shelf() -> trimesh.Trimesh:
+    """A 0.8 x 0.4 x 1.1 m shelf unit, open at the front (-y), on a 10 cm plinth: boards with
+    tops at 0.12, 0.50 and 1.00 m (the 1.00 one has 8 cm above it, too little), a top at
+    1.10 m, and a closed compartment (a door in front) from 0.50 to 1.00 m on the right."""
+    w, d, t = 0.8, 0.4, 0.02
+
+    def panel(x0, x1, y0, y1, z0, z1):
+        return trimesh.creation.box(
+            extents=(x1 - x0, y1 - y0, z1 - z0),
+            transform=trimesh.transformations.translation_matrix(
+                ((x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2)
+            ),
+        )
+
+    parts = [
+        panel(-w / 2, -w / 2 + t, -d / 2, d / 2, 0, 1.10),  # left side
+        panel(w / 2 - t, w / 2, -d / 2, d / 2, 0, 1.10),  # right side
+        panel(-w / 2, w / 2, d / 2 - t, d / 2, 0, 1.10),  # back
+        panel(-w / 2, w / 2, -d / 2, d / 2, 0.0, 0.12),  # plinth and bottom board
+        panel(-w / 2, w / 2, -d / 2, d / 2, 0.48, 0.50),  # middle board
+        panel(-w / 2, w / 2, -d / 2, d / 2, 0.98, 1.00),  # board under the top: 8 cm gap
+        panel(-w / 2, w / 2, -d / 2, d / 2, 1.08, 1.10),  # top
+        panel(-t / 2, t / 2, -d / 2, d / 2, 0.50, 0.98),  # divider
+        panel(0.0, w / 2, -d / 2, -d / 2 + t, 0.50, 0.98),  # the right compartment's door
+    ]
+    return trimesh.util.concatenate(parts)
+
+
+def test_supports_found_on_a_crafted_shelf():
+    from flexgrasp.benchmark.supports import find_supports
+
+    supports = find_supports(_crafted_shelf(), min_clearance_m=0.15)
+    found = sorted((round(s.height, 3), round(s.center[0], 2)) for s in supports)
+    heights = sorted({h for h, _ in found})
+    # the bottom board, the middle board's open left half, the top; never an underside, the
+    # board with 8 cm of room, the board under the divider or the floor of the closed
+    # compartment (x > 0)
+    assert heights == [0.12, 0.5, 1.1], found
+    middle = [s for s in supports if abs(s.height - 0.5) < 1e-3]
+    assert len(middle) == 1 and middle[0].center[0] < 0 and middle[0].size[0] < 0.4
+    top = [s for s in supports if abs(s.height - 1.1) < 1e-3][0]
+    assert top.clearance == 1.0 and top.size[0] > 0.6
+    bottom = [s for s in supports if abs(s.height - 0.12) < 1e-3][0]
+    assert abs(bottom.clearance - 0.36) < 0.01
+
+
+def test_largest_rectangle():
+    from flexgrasp.benchmark.supports import largest_rectangle
+
+    mask = np.zeros((6, 8), bool)
+    mask[1:4, 2:7] = True  # 3 x 5 = 15
+    mask[5, :] = True  # 1 x 8 = 8
+    assert largest_rectangle(mask) == (1, 4, 2, 7)
+    assert largest_rectangle(np.zeros((3, 3), bool)) is None
+
+
+def test_a_small_real_furniture_build(tmp_path):
+    """Two real models, one object: placements at rest on the supports found, the models'
+    licences in the manifest, no reserved id, the same set for the same seed."""
+    from flexgrasp.benchmark.build import build_benchmark, build_summary
+    from flexgrasp.benchmark.replicagrasp import ReplicaGraspSet
+    from flexgrasp.benchmark.sh3d import catalog_entry, receptacle_name
+
+    names = [receptacle_name(catalog_entry(i)) for i in (BOOKCASE, "Scopia#table4")]
+    kwargs = dict(objects=["mug", "apple"], receptacles=names, furniture="sh3d", workers=1)
+    manifest = build_benchmark(tmp_path / "a", seed=0, **kwargs)
+    summary = build_summary(manifest)
+    assert summary["furniture_models"] == 2 and summary["reserved_ids_used"] == 0
+    assert summary["placements_at_rest"] >= 6
+    assert all("license" in m and m["id"] for m in manifest["furniture_models"].values())
+    bench = ReplicaGraspSet(tmp_path / "a")
+    for row in manifest["instances"]:
+        scene = bench.scene(row["key"])
+        low = scene.object_mesh.bounds[0, 2]
+        assert abs(low - row["support_height"]) < 0.015
+    again = build_benchmark(tmp_path / "b", seed=0, **kwargs)
+    strip = lambda m: [{k: v for k, v in r.items() if k != "attempts"} for r in m["instances"]]  # noqa: E731
+    assert strip(again) == strip(manifest)

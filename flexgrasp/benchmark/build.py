@@ -12,6 +12,7 @@ of 500 instances ordered round-robin over the receptacles.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import time
 import zlib
 from collections.abc import Callable
@@ -21,9 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from flexgrasp.benchmark.placement import place_object
-from flexgrasp.benchmark.receptacles import all_receptacles, receptacle_by_name
+from flexgrasp.benchmark.receptacles import Receptacle, all_receptacles
 from flexgrasp.benchmark.replicagrasp import (
     VAL_SIZE,
+    BenchmarkError,
     Instance,
     write_dset_info,
     write_receptacles,
@@ -38,10 +40,19 @@ def _instance_seed(seed: int, obj: str, receptacle: str, orientation: str) -> np
     return np.random.default_rng(np.random.SeedSequence([seed, names]))
 
 
+#: the receptacles of the build under way, by name (set in each worker process)
+_RECEPTACLES: dict[str, Receptacle] = {}
+
+
+def _use_receptacles(receptacles: list[Receptacle]) -> None:
+    _RECEPTACLES.clear()
+    _RECEPTACLES.update({r.name: r for r in receptacles})
+
+
 def _place_one(args: tuple[int, str, str, str]) -> dict | None:
     seed, obj, rec_name, orientation = args
 
-    rec = receptacle_by_name()[rec_name]
+    rec = _RECEPTACLES[rec_name]
     mesh = load_object_raw(obj)
     pieces = [np.asarray(p.vertices) for p in contact_pieces(obj, centered=False)]
     rng = _instance_seed(seed, obj, rec_name, orientation)
@@ -57,11 +68,30 @@ def _place_one(args: tuple[int, str, str, str]) -> dict | None:
         "index": 0,
         "state": placed.state,
         "state_label": rec.state_labels[placed.state],
+        "support": placed.support,
+        "support_height": round(rec.supports[placed.support].height, 4),
         "translation": placed.translation.tolist(),
         "rotation": placed.rotation.tolist(),
         "height": float(centre[2]),
         "attempts": placed.attempts,
     }
+
+
+FURNITURE = ("boxes", "sh3d", "all")
+
+
+def furniture_set(furniture: str) -> list[Receptacle]:
+    """The receptacles of ``furniture``: ``boxes`` (the 29 built from boxes), ``sh3d`` (the
+    real furniture models of Debian's sweethome3d-furniture with supports found on them)
+    or ``all`` (both)."""
+    if furniture not in FURNITURE:
+        raise BenchmarkError(f"furniture must be one of {list(FURNITURE)}, got '{furniture}'")
+    out = all_receptacles() if furniture in ("boxes", "all") else []
+    if furniture in ("sh3d", "all"):
+        from flexgrasp.benchmark.sh3d import furniture_receptacles
+
+        out += furniture_receptacles()
+    return out
 
 
 def build_benchmark(
@@ -71,12 +101,18 @@ def build_benchmark(
     receptacles: list[str] | None = None,
     workers: int = 2,
     progress: Callable[[int, int], None] | None = None,
+    furniture: str = "boxes",
 ) -> dict:
     """Build the set into ``out``; returns the manifest. objects / receptacles: subsets by
-    name (default: all 52 GRAB objects, all 29 receptacles)."""
+    name (default: all 52 GRAB objects, every receptacle of ``furniture``)."""
+    t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    all_recs = all_receptacles()
+    all_recs = furniture_set(furniture)
+    reserved = _reserved_used(all_recs)
+    if reserved:
+        raise BenchmarkError(f"reserved furniture ids in the build: {reserved}")
+    _use_receptacles(all_recs)
     names = [r.name for r in all_recs]
     objects = list(objects or GRAB_OBJECTS)
     receptacles = list(receptacles or names)
@@ -84,13 +120,22 @@ def build_benchmark(
         r for r in receptacles if r not in names
     ]
     if unknown:
-        raise ValueError(f"unknown objects or receptacles: {unknown}")
+        raise BenchmarkError(
+            f"unknown objects or receptacles: {unknown}; objects: {GRAB_OBJECTS}; "
+            f"receptacles ({furniture}): {names}"
+        )
     jobs = [(seed, o, r, ori) for r in receptacles for o in objects for ori in ORIENTATIONS]
-    t0 = time.perf_counter()
     rows: list[dict] = []
     done = 0
     if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
+        # spawned, not forked: finding the supports started Warp's and torch's threads here,
+        # and a forked child can inherit a lock one of them held (it then hangs)
+        with ProcessPoolExecutor(
+            workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_use_receptacles,
+            initargs=(all_recs,),
+        ) as pool:
             for row in pool.map(_place_one, jobs, chunksize=4):
                 done += 1
                 rows.append(row)
@@ -149,8 +194,32 @@ def build_benchmark(
             "mean": float(np.mean(heights)) if heights else 0,
         },
         "seconds": round(time.perf_counter() - t0, 1),
+        "furniture": furniture,
+        "furniture_models": {n: r.source for n, r in rec_map.items() if r.source},
+        "reserved_ids_used": len(_reserved_used(list(rec_map.values()))),
         "receptacle_states": {n: r.state_labels for n, r in rec_map.items()},
         "instances": order,
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return manifest
+
+
+def build_summary(manifest: dict) -> dict:
+    """The one-line account of a build: instances written, placements that came to rest,
+    furniture models (receptacles), objects, reserved ids used (always 0), seconds."""
+    return {
+        "instances": manifest["kept"],
+        "placements_at_rest": manifest["kept"],
+        "attempted": manifest["attempted"],
+        "furniture_models": len(manifest["receptacles"]),
+        "objects": len(manifest["objects"]),
+        "reserved_ids_used": manifest["reserved_ids_used"],
+        "seconds": manifest["seconds"],
+    }
+
+
+def _reserved_used(receptacles: list[Receptacle]) -> list[str]:
+    from flexgrasp.benchmark.sh3d import reserved_ids
+
+    reserved = reserved_ids()
+    return [r.source["id"] for r in receptacles if r.source.get("id") in reserved]

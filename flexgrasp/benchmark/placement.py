@@ -23,6 +23,7 @@ class Placement:
     rotation: np.ndarray  # (3, 3)
     state: int
     attempts: int
+    support: int = 0  # index into the receptacle's supports
 
 
 def place_object(
@@ -38,7 +39,10 @@ def place_object(
     if orientation not in ("up", "all"):
         raise ValueError(f"orientation must be 'up' or 'all', got '{orientation}'")
     state = int(rng.integers(len(receptacle.states)))
-    sup = receptacle.supports[state]
+    choices = receptacle.support_choices(state)
+    # one choice: no draw, so that the box furniture's placements stay those of earlier builds
+    support = choices[int(rng.integers(len(choices)))] if len(choices) > 1 else choices[0]
+    sup = receptacle.supports[support]
     for attempt in range(1, attempts + 1):
         if orientation == "up":
             R0 = Rotation.from_euler("z", rng.uniform(0, 2 * np.pi)).as_matrix()
@@ -63,6 +67,14 @@ def place_object(
             and abs(low - sup.height) < 0.015
             and inside
             and np.isfinite(t).all()
+            and not _inside_furniture(receptacle, w)
         ):
-            return Placement(t, R, state, attempt)
+            return Placement(t, R, state, attempt, support)
     return None
+
+
+def _inside_furniture(receptacle: Receptacle, vertices: np.ndarray, depth_m: float = 0.005) -> bool:
+    """A real furniture mesh was not in the simulation: refuse a pose more than ``depth_m``
+    inside it (a wall beside the support, a board just above)."""
+    sdf = receptacle.furniture_sdf
+    return sdf is not None and bool(sdf.query(vertices)[0].min() < -depth_m)

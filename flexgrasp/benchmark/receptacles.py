@@ -47,16 +47,53 @@ class Support:
 
 @dataclass
 class Receptacle:
-    """A named receptacle: its furniture in each articulation state and the support there."""
+    """A named receptacle: its furniture in each articulation state and the support there.
+
+    Furniture built from boxes is its own physics: ``states`` holds the boxes, ``supports``
+    one support per state. A real furniture mesh (``furniture``, one state) is not convex,
+    so MuJoCo (which takes convex hulls) drops objects on slabs under its supports instead
+    (``states[0]``), ``supports`` lists every support (a placement draws one), and a
+    placement that ends inside the real mesh is refused (:attr:`furniture_sdf`)."""
 
     name: str
     kind: str
     states: list[list[Box]]
     supports: list[Support]
     state_labels: list[str] = field(default_factory=lambda: ["default"])
+    furniture: trimesh.Trimesh | None = None
+    source: dict = field(default_factory=dict)  # where a real mesh came from (id, licence)
 
     def mesh(self, state: int = 0) -> trimesh.Trimesh:
+        if self.furniture is not None:
+            return self.furniture.copy()
         return trimesh.util.concatenate([b.mesh() for b in self.states[state]])
+
+    def support_choices(self, state: int) -> list[int]:
+        """Indices into ``supports`` a placement in ``state`` may use."""
+        return list(range(len(self.supports))) if self.furniture is not None else [state]
+
+    @property
+    def furniture_sdf(self):
+        """The exact signed distance to the real mesh (None for box furniture), built once."""
+        if self.furniture is None:
+            return None
+        if getattr(self, "_sdf", None) is None:
+            from flexgrasp.geometry.sdf import ExactSDF
+
+            self._sdf = ExactSDF([self.furniture], margin_m=0.0)
+        return self._sdf
+
+
+def support_slabs(supports: list[Support], margin_m: float = 0.02) -> list[Box]:
+    """2 cm thick boxes whose tops are the supports (``margin_m`` larger on every side): what
+    MuJoCo drops objects on for a real furniture mesh."""
+    return [
+        Box(
+            (s.center[0], s.center[1], s.height - 0.01),
+            (s.size[0] + 2 * margin_m, s.size[1] + 2 * margin_m, 0.02),
+        )
+        for s in supports
+    ]
 
 
 def _panel_box(x0, x1, y0, y1, z0, z1) -> Box:

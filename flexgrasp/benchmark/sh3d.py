@@ -89,7 +89,9 @@ def read_catalog(library_dir: str | Path = LIBRARY_DIR) -> list[CatalogEntry]:
     catalog = []
     for lib in libraries:
         with zipfile.ZipFile(lib) as z:
-            text = z.read("PluginFurnitureCatalog.properties").decode("utf-8", "replace")
+            # Java properties: ISO-8859-1 with \\uXXXX escapes
+            text = z.read("PluginFurnitureCatalog.properties").decode("latin-1")
+            text = re.sub(r"\\u([0-9a-fA-F]{4})", lambda m: chr(int(m.group(1), 16)), text)
         header, entries = _properties(text)
         for _, e in sorted(entries.items()):
             if "model" not in e or "id" not in e:
@@ -148,45 +150,71 @@ def load_furniture(entry: CatalogEntry) -> trimesh.Trimesh:
     return trimesh.Trimesh(v, np.asarray(mesh.faces), process=False)
 
 
-def support_heights(
-    mesh: trimesh.Trimesh,
-    xy: np.ndarray,
-    clearance_m: float = 0.12,
-    up_cos: float = 0.9,
-) -> list[list[float]]:
-    """Heights (m) of the upward surfaces under each vertical line ``xy`` (N, 2) that have at
-    least ``clearance_m`` of free space above them: every crossing of the line with the mesh,
-    top to bottom, is kept where its face points up (normal z >= ``up_cos``) and the next
-    crossing above it is ``clearance_m`` or more higher (the undersides of boards and the
-    floors of closed compartments are not supports an object can be put on from outside:
-    a closed compartment still counts here, its walls are checked elsewhere)."""
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    tri = np.asarray(mesh.triangles)  # (F, 3, 3)
-    normals = np.asarray(mesh.face_normals)
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    # a vertical line crosses a triangle where (x, y) lies in its projection on the floor
-    e1, e2 = b[:, :2] - a[:, :2], c[:, :2] - a[:, :2]
-    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    flat = np.abs(det) > 1e-12  # triangles seen edge-on from above are never crossed
-    out: list[list[float]] = []
-    for p in xy:
-        d = p - a[:, :2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = (d[:, 0] * e2[:, 1] - d[:, 1] * e2[:, 0]) / det
-            v = (e1[:, 0] * d[:, 1] - e1[:, 1] * d[:, 0]) / det
-            hit = flat & (u >= 0) & (v >= 0) & (u + v <= 1)
-        z = a[hit, 2] + u[hit] * (b[hit, 2] - a[hit, 2]) + v[hit] * (c[hit, 2] - a[hit, 2])
-        up = np.abs(normals[hit, 2]) >= up_cos  # facing up (or a model with flipped faces)
-        up &= normals[hit, 2] > 0
-        order = np.argsort(-z)  # top to bottom
-        heights, above = [], np.inf
-        for i in order:
-            if above - z[i] < 1e-4:  # the same crossing through coincident faces
-                continue
-            if up[i] and above - z[i] >= clearance_m:
-                heights.append(float(z[i]))
-            above = z[i]
-        out.append(heights)
+#: furniture a person puts things on, by catalog name (kept only where supports are found)
+FURNITURE_NAMES = re.compile(
+    r"shel|bookcase|table|desk|counter|cabinet|sink|bedside|night|fridge|wardrobe|dresser|"
+    r"chest|cupboard|sideboard|buffet|drawer|console|dressing",
+    re.I,
+)
+#: ... and what those words also match that is not such furniture (seats are for sitting)
+NOT_FURNITURE = re.compile(
+    r"lamp|knife|remote|scale|tools|bat\b|tablet|football|pool|fan|toilet|air cond|freezer|"
+    r"barrel|wheelbarrow|ibook|tennis|sofa|armchair",
+    re.I,
+)
+FURNITURE_CATEGORIES = ("Kitchen", "Living room", "Bedroom", "Bathroom", "Office")
+
+
+def receptacle_name(entry: CatalogEntry) -> str:
+    """``sh3d_`` + the catalog id in lower case, every run of other characters one ``-``
+    (benchmark keys split on ``_``: the object names have none)."""
+    return "sh3d_" + re.sub(r"[^a-z0-9]+", "-", entry.id.lower()).strip("-")
+
+
+def furniture_receptacles(
+    library_dir: str | Path = LIBRARY_DIR, max_faces: int = 1_000_000
+) -> list:
+    """Every non-reserved furniture model of the libraries that :data:`FURNITURE_NAMES`
+    names (in :data:`FURNITURE_CATEGORIES`) and on which :func:`find_supports` finds a
+    support, as a :class:`Receptacle` in catalog-id order, with its id, name, creator and
+    licence in ``source``."""
+    from flexgrasp.benchmark.receptacles import Receptacle, support_slabs
+    from flexgrasp.benchmark.supports import find_supports
+
+    out = []
+    for entry in sorted(read_catalog(library_dir), key=lambda e: e.id):
+        if (
+            entry.reserved
+            or entry.category not in FURNITURE_CATEGORIES
+            or not FURNITURE_NAMES.search(entry.name)
+            or NOT_FURNITURE.search(entry.name)
+        ):
+            continue
+        mesh = load_furniture(entry)
+        if len(mesh.faces) > max_faces:
+            continue
+        supports = find_supports(mesh)
+        if not supports:
+            continue
+        out.append(
+            Receptacle(
+                name=receptacle_name(entry),
+                kind=entry.category.lower().replace(" ", "_"),
+                states=[support_slabs(supports)],
+                supports=supports,
+                state_labels=["default"],
+                furniture=mesh,
+                source={
+                    "id": entry.id,
+                    "name": entry.name,
+                    "creator": entry.creator,
+                    "license": entry.license,
+                    "library": entry.library.name,
+                    "faces": len(mesh.faces),
+                    "support_heights_m": [round(sp.height, 3) for sp in supports],
+                },
+            )
+        )
     return out
 
 
@@ -194,8 +222,9 @@ __all__ = [
     "LIBRARY_DIR",
     "CatalogEntry",
     "catalog_entry",
+    "furniture_receptacles",
+    "receptacle_name",
     "load_furniture",
     "read_catalog",
     "reserved_ids",
-    "support_heights",
 ]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -62,10 +63,88 @@ def _load_mesh(path: Path, units: str) -> trimesh.Trimesh:
     return validate_mesh(loaded, name=str(path), scale=UNIT_SCALE[units], units=units)
 
 
+#: the rotation that turns a y-up file (glTF's convention) z-up: (x, y, z) -> (x, -z, y)
+Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+SCENE_SUFFIXES = (".glb", ".gltf", ".obj")
+
+
+@dataclass(frozen=True)
+class ScenePart:
+    """One part of a whole-scene file: its node's name, its mesh's name, the mesh (world
+    frame, metres, z up)."""
+
+    node: str
+    mesh_name: str
+    mesh: trimesh.Trimesh
+
+
+def load_scene_parts(path: str | Path, units: str = "m", up: str | None = None) -> list[ScenePart]:
+    """The named parts of a whole-scene file (glTF / GLB nodes, OBJ objects or groups), each
+    in the world frame of the file, in metres, z up: ``up`` is the file's up axis, "y"
+    (glTF's convention and the default for .glb / .gltf) or "z" (the default otherwise).
+
+    Raises :class:`MeshError` naming the file for anything it cannot use."""
+    path = Path(path)
+    if units not in UNIT_SCALE:
+        raise MeshError(f"{path}: unknown units '{units}'; use one of {sorted(UNIT_SCALE)}")
+    up = up or ("y" if path.suffix.lower() in (".glb", ".gltf") else "z")
+    if up not in ("y", "z"):
+        raise MeshError(f"{path}: up must be 'y' or 'z', got {up!r}")
+    try:
+        if not path.is_file():
+            raise MeshError(f"{path}: scene file not found")
+        if path.suffix.lower() not in SCENE_SUFFIXES:
+            raise MeshError(f"{path}: a whole scene must be one of {', '.join(SCENE_SUFFIXES)}")
+        loaded = trimesh.load(str(path), process=False, force="scene")
+    except MeshError:
+        raise
+    except Exception as exc:  # trimesh raises many types for broken files
+        raise MeshError(f"{path}: could not be read ({type(exc).__name__}: {exc})") from None
+    rotate = Y_UP_TO_Z_UP if up == "y" else np.eye(3)
+    parts: list[ScenePart] = []
+    open_parts = 0
+    for node in loaded.graph.nodes_geometry:
+        transform, geometry_name = loaded.graph[node]
+        geometry = loaded.geometry.get(geometry_name)
+        if not isinstance(geometry, trimesh.Trimesh) or len(geometry.faces) == 0:
+            continue
+        v = np.asarray(geometry.vertices, dtype=np.float64)
+        v = (v @ transform[:3, :3].T + transform[:3, 3]) @ rotate.T
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            part = validate_mesh(
+                trimesh.Trimesh(v, np.asarray(geometry.faces), process=False),
+                name=f"{path} part '{node}'",
+                scale=UNIT_SCALE[units],
+                units=units,
+                min_extent_m=0.0,
+            )
+        open_parts += any("not watertight" in str(w.message) for w in caught)
+        for w in caught:
+            if "not watertight" not in str(w.message):
+                warnings.warn(w.message, stacklevel=2)
+        parts.append(ScenePart(str(node), str(geometry_name), part))
+    if not parts:
+        raise MeshError(f"{path}: contains no triangle mesh")
+    if open_parts:
+        warnings.warn(
+            f"{path}: {open_parts} of {len(parts)} parts are not watertight; inside/outside is "
+            "decided by the generalized winding number, which copes with holes",
+            stacklevel=2,
+        )
+    return parts
+
+
 def validate_mesh(
-    mesh: trimesh.Trimesh, name: str = "mesh", scale: float = 1.0, units: str = "m"
+    mesh: trimesh.Trimesh,
+    name: str = "mesh",
+    scale: float = 1.0,
+    units: str = "m",
+    min_extent_m: float = MIN_EXTENT_M,
 ) -> trimesh.Trimesh:
-    """Check and clean a mesh; returns a new mesh scaled by ``scale`` (to metres)."""
+    """Check and clean a mesh; returns a new mesh scaled by ``scale`` (to metres).
+    min_extent_m: the smallest largest side accepted (0 for the parts of a scene: a screw
+    of a piece of furniture may be tiny)."""
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
     if len(vertices) == 0:
@@ -93,11 +172,11 @@ def validate_mesh(
             stacklevel=2,
         )
         faces = faces[~degenerate]
-    if not MIN_EXTENT_M <= extent <= MAX_EXTENT_M:
+    if not min_extent_m <= extent <= MAX_EXTENT_M:
         raise MeshError(
             f"{name}: largest side is {extent:.4g} m with units '{units}', "
             "which is not the size of a household object or furniture "
-            f"({MIN_EXTENT_M}-{MAX_EXTENT_M} m); "
+            f"({min_extent_m}-{MAX_EXTENT_M} m); "
             "set the right units (m, cm or mm)"
         )
     merged = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
