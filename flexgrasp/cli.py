@@ -84,6 +84,13 @@ class Furniture(StrEnum):
     boxes = "boxes"
     sh3d = "sh3d"
     all = "all"
+    none = "none"
+
+
+class ObjectSet(StrEnum):
+    grab = "grab"
+    sh3d = "sh3d"
+    all = "all"
 
 
 class Split(StrEnum):
@@ -429,13 +436,27 @@ app.add_typer(bench_app, name="bench")
 def bench_build_cmd(
     out: Path = typer.Option(..., "--out", help="Output folder."),
     seed: int = typer.Option(0, help="Random seed of placements and splits."),
-    objects: str | None = typer.Option(None, help="Comma-separated GRAB objects (default all)."),
+    objects: str | None = typer.Option(
+        None, help="Comma-separated object names (default: every one of --objects-from)."
+    ),
     receptacles: str | None = typer.Option(None, help="Comma-separated receptacles (all)."),
     workers: int = typer.Option(2, min=1, help="Processes simulating in parallel."),
     furniture: Furniture = typer.Option(
         Furniture.boxes,
         help="boxes (29 receptacles built from boxes), sh3d (real furniture models of Debian's "
-        "sweethome3d-furniture, supports found on their meshes) or all.",
+        "sweethome3d-furniture, supports found on their meshes), all, or none (rooms only).",
+    ),
+    object_set: ObjectSet = typer.Option(
+        ObjectSet.grab,
+        "--objects-from",
+        help="grab (the 52 GRAB objects), sh3d (33 household objects of the furniture "
+        "libraries the grasp prior never saw) or all.",
+    ),
+    rooms: int = typer.Option(
+        0,
+        min=0,
+        help="Whole rooms of 5-15 real furniture models to add (kitchen, living "
+        "room, bedroom in turn).",
     ),
 ) -> None:
     """Drop every GRAB object on every receptacle with MuJoCo (upright and fallen), keep
@@ -456,6 +477,8 @@ def bench_build_cmd(
             workers,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
             furniture=furniture.value,
+            rooms=rooms,
+            object_set=object_set.value,
         )
     console.print(
         f"{manifest['kept']} of {manifest['attempted']} placements at rest "

@@ -142,3 +142,29 @@ def test_a_small_real_furniture_build(tmp_path):
     again = build_benchmark(tmp_path / "b", seed=0, **kwargs)
     strip = lambda m: [{k: v for k, v in r.items() if k != "attempts"} for r in m["instances"]]  # noqa: E731
     assert strip(again) == strip(manifest)
+
+
+def test_a_composed_room():
+    """A kitchen of real furniture: 5-15 pieces, none overlapping another, the walls, every
+    support on the floor plan, no reserved model, the same room for the same seed."""
+    from flexgrasp.benchmark.rooms import MIN_PIECES, compose_room
+
+    room = compose_room("kitchen", seed=3)
+    again = compose_room("kitchen", seed=3)
+    assert room.source["pieces"] == again.source["pieces"]
+    assert np.array_equal(room.furniture.vertices, again.furniture.vertices)
+    assert MIN_PIECES <= len(room.source["pieces"]) <= 15
+    assert not set(room.source["pieces"]) & reserved_ids()
+    lo, hi = room.furniture.bounds
+    assert hi[2] == pytest.approx(2.6) and lo[2] == pytest.approx(0.0, abs=1e-6)
+    for s in room.supports:
+        assert lo[0] <= s.center[0] <= hi[0] and lo[1] <= s.center[1] <= hi[1]
+        assert 0.05 <= s.height <= 2.0
+    # the pieces stand apart (footprints 5 cm apart on x or y) and inside the walls
+    feet = np.array(room.source["footprints_m"])
+    for i in range(len(feet)):
+        for j in range(i):
+            a, b = feet[i], feet[j]
+            assert (a[0] >= b[1] + 0.049).any() or (a[1] <= b[0] - 0.049).any(), (i, j)
+    assert (feet[:, 0, 0] >= lo[0] + 0.099).all() and (feet[:, 1, 1] <= hi[1] - 0.099).all()
+    assert (feet[:, 0, 1] >= lo[1] - 1e-6).all() and (feet[:, 1, 0] <= hi[0] + 1e-6).all()

@@ -20,6 +20,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from flexgrasp.benchmark.placement import place_object
 from flexgrasp.benchmark.receptacles import Receptacle, all_receptacles
@@ -40,21 +41,35 @@ def _instance_seed(seed: int, obj: str, receptacle: str, orientation: str) -> np
     return np.random.default_rng(np.random.SeedSequence([seed, names]))
 
 
-#: the receptacles of the build under way, by name (set in each worker process)
+#: the receptacles and the objects not from GRAB of the build under way, by name (set in
+#: each worker process)
 _RECEPTACLES: dict[str, Receptacle] = {}
+_OBJECTS: dict[str, trimesh.Trimesh] = {}
 
 
-def _use_receptacles(receptacles: list[Receptacle]) -> None:
+def _use_receptacles(receptacles: list[Receptacle], objects: dict | None = None) -> None:
     _RECEPTACLES.clear()
     _RECEPTACLES.update({r.name: r for r in receptacles})
+    _OBJECTS.clear()
+    _OBJECTS.update(objects or {})
+
+
+def _object(name: str) -> tuple[trimesh.Trimesh, list[np.ndarray]]:
+    """An object's mesh in its own frame and its convex pieces (MuJoCo's collision shapes)."""
+    if name in _OBJECTS:
+        from flexgrasp.benchmark.sh3d import convex_pieces
+
+        mesh = _OBJECTS[name]
+        return mesh, convex_pieces(mesh)
+    mesh = load_object_raw(name)
+    return mesh, [np.asarray(p.vertices) for p in contact_pieces(name, centered=False)]
 
 
 def _place_one(args: tuple[int, str, str, str]) -> dict | None:
     seed, obj, rec_name, orientation = args
 
     rec = _RECEPTACLES[rec_name]
-    mesh = load_object_raw(obj)
-    pieces = [np.asarray(p.vertices) for p in contact_pieces(obj, centered=False)]
+    mesh, pieces = _object(obj)
     rng = _instance_seed(seed, obj, rec_name, orientation)
     placed = place_object(np.asarray(mesh.vertices), pieces, rec, orientation, rng)
     if placed is None:
@@ -77,20 +92,27 @@ def _place_one(args: tuple[int, str, str, str]) -> dict | None:
     }
 
 
-FURNITURE = ("boxes", "sh3d", "all")
+FURNITURE = ("boxes", "sh3d", "all", "none")
 
 
-def furniture_set(furniture: str) -> list[Receptacle]:
+def furniture_set(furniture: str, rooms: int = 0, seed: int = 0) -> list[Receptacle]:
     """The receptacles of ``furniture``: ``boxes`` (the 29 built from boxes), ``sh3d`` (the
-    real furniture models of Debian's sweethome3d-furniture with supports found on them)
-    or ``all`` (both)."""
+    real furniture models of Debian's sweethome3d-furniture with supports found on them),
+    ``all`` (both) or ``none``; then ``rooms`` whole rooms of real furniture
+    (:mod:`flexgrasp.benchmark.rooms`, drawn from ``seed``)."""
     if furniture not in FURNITURE:
         raise BenchmarkError(f"furniture must be one of {list(FURNITURE)}, got '{furniture}'")
+    if furniture == "none" and rooms < 1:
+        raise BenchmarkError("furniture 'none' builds rooms only: give --rooms N (N >= 1)")
     out = all_receptacles() if furniture in ("boxes", "all") else []
     if furniture in ("sh3d", "all"):
         from flexgrasp.benchmark.sh3d import furniture_receptacles
 
         out += furniture_receptacles()
+    if rooms > 0:
+        from flexgrasp.benchmark.rooms import room_receptacles
+
+        out += room_receptacles(rooms, seed)
     return out
 
 
@@ -102,26 +124,31 @@ def build_benchmark(
     workers: int = 2,
     progress: Callable[[int, int], None] | None = None,
     furniture: str = "boxes",
+    rooms: int = 0,
+    object_set: str = "grab",
 ) -> dict:
     """Build the set into ``out``; returns the manifest. objects / receptacles: subsets by
     name (default: all 52 GRAB objects, every receptacle of ``furniture``)."""
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    all_recs = furniture_set(furniture)
+    all_recs = furniture_set(furniture, rooms, seed)
     reserved = _reserved_used(all_recs)
     if reserved:
         raise BenchmarkError(f"reserved furniture ids in the build: {reserved}")
-    _use_receptacles(all_recs)
+    extra = _object_set(object_set)
+    _use_receptacles(all_recs, extra)
     names = [r.name for r in all_recs]
-    objects = list(objects or GRAB_OBJECTS)
+    objects = list(objects or ([] if object_set == "sh3d" else GRAB_OBJECTS) + list(extra))
     receptacles = list(receptacles or names)
-    unknown = [o for o in objects if o not in GRAB_OBJECTS] + [
+    known_objects = list(GRAB_OBJECTS) + list(extra)
+    unknown = [o for o in objects if o not in known_objects] + [
         r for r in receptacles if r not in names
     ]
     if unknown:
         raise BenchmarkError(
-            f"unknown objects or receptacles: {unknown}; objects: {GRAB_OBJECTS}; "
+            f"unknown objects or receptacles: {unknown}; objects ({object_set}): "
+            f"{known_objects}; "
             f"receptacles ({furniture}): {names}"
         )
     jobs = [(seed, o, r, ori) for r in receptacles for o in objects for ori in ORIENTATIONS]
@@ -134,7 +161,7 @@ def build_benchmark(
             workers,
             mp_context=multiprocessing.get_context("spawn"),
             initializer=_use_receptacles,
-            initargs=(all_recs,),
+            initargs=(all_recs, extra),
         ) as pool:
             for row in pool.map(_place_one, jobs, chunksize=4):
                 done += 1
@@ -174,6 +201,11 @@ def build_benchmark(
         for r in order
     ]
     write_dset_info(out / "dset_info.npz", instances)
+    used = {r["object"] for r in order}
+    if any(o in extra for o in used):  # the objects not from GRAB travel with the set
+        (out / "objects").mkdir(exist_ok=True)
+        for name in sorted(used & set(extra)):
+            extra[name].export(out / "objects" / f"{name}.ply")
     rec_map = {r.name: r for r in all_recs if r.name in receptacles}
     meshes = {n: [r.mesh(s) for s in range(len(r.states))] for n, r in rec_map.items()}
     write_receptacles(out / "receptacles.npz", meshes)
@@ -195,6 +227,8 @@ def build_benchmark(
         },
         "seconds": round(time.perf_counter() - t0, 1),
         "furniture": furniture,
+        "rooms": rooms,
+        "object_set": object_set,
         "furniture_models": {n: r.source for n, r in rec_map.items() if r.source},
         "reserved_ids_used": len(_reserved_used(list(rec_map.values()))),
         "receptacle_states": {n: r.state_labels for n, r in rec_map.items()},
@@ -202,6 +236,21 @@ def build_benchmark(
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return manifest
+
+
+OBJECT_SETS = ("grab", "sh3d", "all")
+
+
+def _object_set(object_set: str) -> dict[str, trimesh.Trimesh]:
+    """The objects besides GRAB's of ``object_set``: none (``grab``), or the unseen
+    household objects of the furniture libraries (``sh3d``, ``all``)."""
+    if object_set not in OBJECT_SETS:
+        raise BenchmarkError(f"objects must be one of {list(OBJECT_SETS)}, got '{object_set}'")
+    if object_set == "grab":
+        return {}
+    from flexgrasp.benchmark.sh3d import unseen_objects
+
+    return unseen_objects()
 
 
 def build_summary(manifest: dict) -> dict:

@@ -155,6 +155,9 @@ class ReplicaGraspSet:
         ]
 
     def object_mesh(self, name: str) -> trimesh.Trimesh:
+        own = self.folder / "objects" / f"{name}.ply"  # objects a built set brings along
+        if own.is_file():
+            return trimesh.load(own, force="mesh", process=False)
         if self.objects_dir is not None:
             for suffix in (".ply", ".obj", ".stl"):
                 path = self.objects_dir / f"{name}{suffix}"

@@ -218,10 +218,81 @@ def furniture_receptacles(
     return out
 
 
+#: small household objects of the libraries a hand can take (cups, glasses, bottles, boxes,
+#: food, phones, toys): objects the GRAB-trained grasp prior never saw
+UNSEEN_OBJECTS = (
+    "Blend Swap CC-0#caffe_final",
+    "Blend Swap CC-0#cosmeticsPot",
+    "Blend Swap CC-0#flacon",
+    "Blend Swap CC-0#iphone",
+    "Blend Swap CC-0#bread",
+    "Blend Swap CC-0#cupcake",
+    "Blend Swap CC-0#woodToy",
+    "Blend Swap CC-BY#clock",
+    "Blend Swap CC-BY#lipStick",
+    "Blend Swap CC-BY#mobile",
+    "Blend Swap CC-BY#thermometer",
+    "Blend Swap CC-BY#rubix2",
+    "Blend Swap CC-BY#cocktailGlass",
+    "Blend Swap CC-BY#hamburger",
+    "Blend Swap CC-BY#saltShaker",
+    "Blend Swap CC-BY#succulentPlant",
+    "Kator Legaz#12-oz-glass",
+    "Kator Legaz#red-wine-bottle-01",
+    "Kator Legaz#stapler",
+    "Scopia#pottery",
+    "Scopia#com_bath",
+    "Scopia#com_bath2_jabon_pijo",
+    "Scopia#com_bath2_esponja",
+    "Scopia#creamer",
+    "Scopia#cup",
+    "Scopia#medicoscopia_bottle",
+    "Scopia#medicoscopia_bottle2",
+    "Scopia#medicoscopia_box",
+    "Scopia#penbox",
+    "Scopia#sugar",
+    "Scopia#reflex_camera",
+    "Scopia#tv-remote-control",
+    "Scopia#ps4-joystick",
+)
+
+
+def object_name(entry: CatalogEntry) -> str:
+    """``sh3d-`` + the catalog id in lower case, other characters ``-`` (no ``_``: benchmark
+    keys split on it)."""
+    return "sh3d-" + re.sub(r"[^a-z0-9]+", "-", entry.id.lower()).strip("-")
+
+
+def unseen_objects(library_dir: str | Path = LIBRARY_DIR) -> dict[str, trimesh.Trimesh]:
+    """Name (:func:`object_name`) -> mesh of every :data:`UNSEEN_OBJECTS` model the libraries
+    hold (metres, z up, bottom at z = 0); a reserved id is never among them."""
+    by_id = {e.id: e for e in read_catalog(library_dir)}
+    out = {}
+    for model_id in UNSEEN_OBJECTS:
+        entry = by_id.get(model_id)
+        if entry is None or entry.reserved:
+            continue
+        out[object_name(entry)] = load_furniture(entry)
+    return out
+
+
+def convex_pieces(mesh: trimesh.Trimesh, max_pieces: int = 16) -> list[np.ndarray]:
+    """Vertex arrays whose convex hulls approximate ``mesh`` for MuJoCo: one per connected
+    part (a cup's handle, a bottle's cap), the whole mesh's hull past ``max_pieces``."""
+    parts = [p for p in mesh.split(only_watertight=False) if len(p.vertices) >= 4]
+    parts = [p for p in parts if np.linalg.matrix_rank(p.vertices - p.vertices.mean(0)) == 3]
+    if not parts or len(parts) > max_pieces:
+        return [np.asarray(mesh.vertices)]
+    return [np.asarray(p.vertices) for p in parts]
+
+
 __all__ = [
     "LIBRARY_DIR",
     "CatalogEntry",
     "catalog_entry",
+    "convex_pieces",
+    "object_name",
+    "unseen_objects",
     "furniture_receptacles",
     "receptacle_name",
     "load_furniture",
