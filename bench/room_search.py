@@ -10,7 +10,7 @@ reason, and the last line as JSON {"faces": F, "pieces": P, "prepare_s": .., "se
 scenes"): a 10-piece room of >= 300k faces loads, prepares and searches without error, and
 each crafted case gives its reason.
 
-Run alone: .venv/bin/python bench/room_search.py [--preset fast] [--seed 0]
+Run alone: .venv/bin/python bench/room_search.py [--preset fast] [--seed 0] [--out DIR]
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ HEAVY_LIVING_ROOM = [
     Role("wall", r"Blend Swap CC-BY#lettoCloud", (1, 1)),  # bed, 62k faces
     Role("wall", r"Kator Legaz#full-bookcase", (1, 1)),
     Role("wall", r"Blend Swap CC-BY#chest$", (1, 1)),
+    Role("wall", r"Blend Swap CC-0#shelves$", (1, 1)),
     Role("centre", r"Blend Swap CC-BY#coffeeTable", (1, 1)),
     Role("around", r"Blend Swap CC-0#L_shaped_sofa", (1, 1)),  # 58k
     Role("around", r"Blend Swap CC-0#oakChair|Scopia#kids_desk_chair", (2, 2)),
@@ -46,10 +47,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--preset", default="fast", help="paper or fast (default)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=None, help="write the result folder here")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
     t = time.perf_counter()
-    room = compose_room("living_room", args.seed, "heavy_room", template=HEAVY_LIVING_ROOM)
+    room = compose_room(
+        "living_room", args.seed, "heavy_room", template=HEAVY_LIVING_ROOM, size_m=(6.5, 6.0)
+    )
     faces = len(room.furniture.faces)
     print(
         f"room: {len(room.source['pieces'])} pieces, {faces:,} faces, "
@@ -74,6 +78,8 @@ def main() -> None:
     models = Models.load(cfg)
     scene = Scene(obj, [room.furniture], name="heavy_room", object_name="mug")
     result = grasp(scene, cfg, models=models)
+    if args.out:
+        result.save(args.out)
     timing = result.info["timings"]
     m = result.metrics
     print(

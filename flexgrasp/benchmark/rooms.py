@@ -126,16 +126,23 @@ def _free(footprint: np.ndarray, placed: list[np.ndarray], room: np.ndarray) -> 
 
 
 def compose_room(
-    kind: str, seed: int, name: str | None = None, template: list[Role] | None = None
+    kind: str,
+    seed: int,
+    name: str | None = None,
+    template: list[Role] | None = None,
+    size_m: tuple[float, float] | None = None,
 ) -> Receptacle:
     """One room of ``kind`` (:data:`KINDS`, or any label with ``template``) drawn from
     ``seed`` (module docstring) as a :class:`Receptacle` of real furniture: the whole room
-    as its mesh, every piece's supports, the pieces' ids and licences in ``source``."""
+    as its mesh, every piece's supports, the pieces' ids and licences in ``source``.
+    size_m: (width, depth) instead of a drawn size."""
     if template is None and kind not in TEMPLATES:
         raise ValueError(f"room kind must be one of {list(TEMPLATES)}, got '{kind}'")
     roles = template if template is not None else TEMPLATES[kind]
     rng = np.random.default_rng(np.random.SeedSequence([seed, zlib.crc32(kind.encode())]))
     width, depth = rng.uniform(3.5, 5.0), rng.uniform(3.5, 4.5)
+    if size_m is not None:
+        width, depth = size_m
     room = np.array([[-width / 2, -depth / 2], [width / 2, depth / 2]])
     inner = room + [[WALL_THICKNESS_M, 0], [0, -WALL_THICKNESS_M]]  # inside the two walls
     pieces: list[Piece] = []
