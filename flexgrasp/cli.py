@@ -550,7 +550,8 @@ def eval_bench_cmd(
             raise typer.Exit(EXIT_INTERRUPTED) from None
     console.print_json(json.dumps({k: v for k, v in metrics.items() if k != "by_sigma_mm"}))
     console.print(
-        f"wrote {out}/: rows.jsonl, metrics.json, table.md, table.csv, by_height.png, sigma.png"
+        f"wrote {out}/: rows.jsonl, metrics.json, table.md, table.csv, by_height.png, "
+        "by_faces.png, sigma.png, posture.png, contact_sheet.png, random_sheet.png"
     )
 
 

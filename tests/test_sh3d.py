@@ -168,3 +168,29 @@ def test_a_composed_room():
             assert (a[0] >= b[1] + 0.049).any() or (a[1] <= b[0] - 0.049).any(), (i, j)
     assert (feet[:, 0, 0] >= lo[0] + 0.099).all() and (feet[:, 1, 1] <= hi[1] - 0.099).all()
     assert (feet[:, 0, 1] >= lo[1] - 1e-6).all() and (feet[:, 1, 0] <= hi[0] + 1e-6).all()
+
+
+def test_unseen_objects_travel_with_the_set(tmp_path):
+    """--objects-from sh3d: library objects placed on box furniture, their meshes written
+    into the set, read back by the reader; the set's label says what it holds."""
+    from flexgrasp.benchmark.build import build_benchmark
+    from flexgrasp.benchmark.replicagrasp import ReplicaGraspSet
+    from flexgrasp.benchmark.sh3d import UNSEEN_OBJECTS, object_name
+    from flexgrasp.evaluate.benchmark import bench_label
+
+    names = [object_name(catalog_entry(i)) for i in UNSEEN_OBJECTS[:2]]
+    manifest = build_benchmark(
+        tmp_path, objects=names, receptacles=["table"], object_set="sh3d", workers=1
+    )
+    assert manifest["kept"] >= 2 and manifest["object_set"] == "sh3d"
+    assert sorted(p.stem for p in (tmp_path / "objects").glob("*.ply")) == sorted(
+        {r["object"] for r in manifest["instances"]}
+    )
+    bench = ReplicaGraspSet(tmp_path)
+    key = manifest["instances"][0]["key"]
+    scene = bench.scene(key)
+    assert abs(scene.object_mesh.bounds[0, 2] - 0.75) < 0.015  # on the table top
+    assert bench_label(manifest) == "boxes, unseen objects"
+    assert bench_label({}) == "ReplicaGrasp"
+    with pytest.raises(BenchmarkError, match="unknown objects"):
+        build_benchmark(tmp_path / "x", objects=["mug"], object_set="sh3d", workers=1)

@@ -139,9 +139,9 @@ def build_benchmark(
     extra = _object_set(object_set)
     _use_receptacles(all_recs, extra)
     names = [r.name for r in all_recs]
-    objects = list(objects or ([] if object_set == "sh3d" else GRAB_OBJECTS) + list(extra))
+    known_objects = ([] if object_set == "sh3d" else list(GRAB_OBJECTS)) + list(extra)
+    objects = list(objects or known_objects)
     receptacles = list(receptacles or names)
-    known_objects = list(GRAB_OBJECTS) + list(extra)
     unknown = [o for o in objects if o not in known_objects] + [
         r for r in receptacles if r not in names
     ]

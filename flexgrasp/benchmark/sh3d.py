@@ -279,8 +279,12 @@ def unseen_objects(library_dir: str | Path = LIBRARY_DIR) -> dict[str, trimesh.T
 def convex_pieces(mesh: trimesh.Trimesh, max_pieces: int = 16) -> list[np.ndarray]:
     """Vertex arrays whose convex hulls approximate ``mesh`` for MuJoCo: one per connected
     part (a cup's handle, a bottle's cap), the whole mesh's hull past ``max_pieces``."""
-    parts = [p for p in mesh.split(only_watertight=False) if len(p.vertices) >= 4]
-    parts = [p for p in parts if np.linalg.matrix_rank(p.vertices - p.vertices.mean(0)) == 3]
+
+    def solid(v: np.ndarray) -> bool:  # MuJoCo refuses a hull of (nearly) coplanar points
+        spread = np.linalg.svd(v - v.mean(0), compute_uv=False) / np.sqrt(len(v))
+        return len(v) >= 4 and spread[-1] > 1e-3
+
+    parts = [p for p in mesh.split(only_watertight=False) if solid(np.asarray(p.vertices))]
     if not parts or len(parts) > max_pieces:
         return [np.asarray(mesh.vertices)]
     return [np.asarray(p.vertices) for p in parts]

@@ -231,6 +231,7 @@ def run_benchmark_eval(
         ablation=cfg.search.ablation,
         split=split,
         bench=str(bench_dir),
+        bench_label=bench_label(bench.manifest),
         label=run_label(cfg),
     )
     _write_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
@@ -238,6 +239,7 @@ def run_benchmark_eval(
     plot_by_height(rows, out / "by_height.png")
     plot_sigma(rows, out / "sigma.png")
     plot_posture(rows, out / "posture.png")
+    plot_by_faces(bench, rows, out / "by_faces.png")
     if keys:
         if models is None:
             faces = load_body_model(cfg.models).faces
@@ -363,7 +365,8 @@ def write_tables(parent: Path, out: Path) -> None:
     for p in sorted(Path(parent).glob("*/metrics.json")):  # ``out`` is one of them
         m = json.loads(p.read_text())
         if "label" in m and "bench" in m:  # runs of this command only
-            runs[m["label"]] = m
+            kind = m.get("bench_label", "boxes")
+            runs[m["label"] if kind == "boxes" else f"{m['label']} [{kind}]"] = m
     header = "| method | " + " | ".join(c for _, c in COLUMNS) + " |"
     sep = "|---" * (len(COLUMNS) + 1) + "|"
 
@@ -386,9 +389,15 @@ def write_tables(parent: Path, out: Path) -> None:
     if abl:
         md += ["", "## Ablations", "", header, sep]
         md += [line(k, m) for k, m in runs.items() if k == "flex"] + [line(k, m) for k, m in abl]
-    meth = [(k, m) for k, m in runs.items() if m.get("ablation") == "none"]
-    if len(meth) > 1:
-        md += ["", "## Search methods", "", header, sep] + [line(k, m) for k, m in meth]
+    for kind in sorted({m.get("bench_label", "boxes") for m in runs.values()}):
+        meth = [
+            (k, m)
+            for k, m in runs.items()
+            if m.get("ablation") == "none" and m.get("bench_label", "boxes") == kind
+        ]
+        if len(meth) > 1:  # methods compare on one set
+            title = "## Search methods" + ("" if kind == "boxes" else f" ({kind})")
+            md += ["", title, "", header, sep] + [line(k, m) for k, m in meth]
     _write_atomic(out / "table.md", "\n".join(md) + "\n")
     csv = ["method," + ",".join(k for k, _ in COLUMNS)]
     csv.append("flex-paper," + ",".join(_fmt(PAPER_FLEX.get(k)) for k, _ in COLUMNS))
@@ -422,6 +431,55 @@ def plot_by_height(rows: list[dict], path: Path) -> None:
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def bench_label(manifest: dict) -> str:
+    """What a built set holds, for table rows: ``boxes``, ``real furniture``, ``3 rooms``,
+    ``... + unseen objects``; ``ReplicaGrasp`` without a manifest of ours."""
+    if "furniture" not in manifest and "receptacles" not in manifest:
+        return "ReplicaGrasp"
+    furniture = manifest.get("furniture", "boxes")
+    parts = {"boxes": ["boxes"], "sh3d": ["real furniture"], "all": ["boxes", "real furniture"]}
+    label = parts.get(furniture, [])
+    if manifest.get("rooms"):
+        label.append(f"{manifest['rooms']} rooms")
+    objects = manifest.get("object_set", "grab")
+    text = " + ".join(label) or "no furniture"
+    return (
+        text + {"grab": "", "sh3d": ", unseen objects", "all": ", GRAB + unseen objects"}[objects]
+    )
+
+
+def plot_by_faces(bench, rows: list[dict], path: Path) -> None:
+    """Object contact, obstacle penetration and seconds per instance against the face count
+    of the instance's furniture (log scale)."""
+    done = [r for r in rows if r.get("samples", 0) > 0]
+    faces = {}
+    for r in done:
+        if r["receptacle"] not in faces:
+            meshes = bench.receptacle_meshes(r["receptacle"])
+            faces[r["receptacle"]] = len(meshes[min(r.get("state", 0), len(meshes) - 1)].faces)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), dpi=100)
+    for ax, (key, label) in zip(
+        axes,
+        (
+            ("obj_contact_pct", "object contact (%)"),
+            ("obst_penet_pct", "obstacle penetration (%)"),
+            ("seconds", "seconds per instance"),
+        ),
+        strict=True,
+    ):
+        if done:
+            x = [faces[r["receptacle"]] for r in done]
+            y = [r["seconds"] if key == "seconds" else r["metrics"][key] for r in done]
+            ax.scatter(x, y, s=12, alpha=0.6)
+            ax.set_xscale("log")
+        ax.set_xlabel("furniture faces")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
