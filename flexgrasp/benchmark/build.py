@@ -271,4 +271,5 @@ def _reserved_used(receptacles: list[Receptacle]) -> list[str]:
     from flexgrasp.benchmark.sh3d import reserved_ids
 
     reserved = reserved_ids()
-    return [r.source["id"] for r in receptacles if r.source.get("id") in reserved]
+    used = [i for r in receptacles for i in [r.source.get("id"), *r.source.get("pieces", [])]]
+    return [i for i in used if i in reserved]
