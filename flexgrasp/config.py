@@ -337,7 +337,7 @@ _SHORT_REPR.maxlevel, _SHORT_REPR.maxlist, _SHORT_REPR.maxdict = 3, 6, 6
 _SHORT_REPR.maxstring, _SHORT_REPR.maxother, _SHORT_REPR.maxlong = 60, 60, 40
 
 
-def _shown(value: Any) -> str:
+def short_repr(value: Any) -> str:
     """A value as the user wrote it, cut short (nested aliases can hold billions of items)."""
     text = _SHORT_REPR.repr(value)
     return text if len(text) <= 80 else text[:77] + "..."
@@ -349,7 +349,7 @@ def _number(dotted: str, value: Any, kind: type, source: str) -> int | float:
     Integers may come as ``300.0``, floats as text (YAML 1.1 reads ``4e-6`` as a string)."""
     what = "an integer" if kind is int else "a number"
     bad = ConfigError(
-        f"{source}: '{dotted}' must be {what} in {BOUNDS[dotted]}, got {_shown(value)}"
+        f"{source}: '{dotted}' must be {what} in {BOUNDS[dotted]}, got {short_repr(value)}"
     )
     if isinstance(value, bool):
         raise bad
@@ -394,13 +394,13 @@ def checked_value(dotted: str, value: Any, source: str = "option") -> Any:
         except ValueError:
             raise ConfigError(
                 f"{source}: '{dotted}' must be one of {[c.value for c in choices]}, "
-                f"got {_shown(value)}"
+                f"got {short_repr(value)}"
             ) from None
     origin = typing.get_origin(hint)
     if origin is list:
         if not isinstance(value, (list, tuple)) or len(value) > 1000:
             raise ConfigError(
-                f"{source}: '{dotted}' must be a list of integers, got {_shown(value)}"
+                f"{source}: '{dotted}' must be a list of integers, got {short_repr(value)}"
             )
         return [_number(dotted, v, int, source) for v in value]
     if origin is dict:
@@ -415,17 +415,19 @@ def checked_value(dotted: str, value: Any, source: str = "option") -> Any:
         return {k: _number(dotted, v, float, source) for k, v in value.items()}
     if hint is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{source}: '{dotted}' must be true or false, got {_shown(value)}")
+            raise ConfigError(
+                f"{source}: '{dotted}' must be true or false, got {short_repr(value)}"
+            )
         return value
     if hint in (int, float):
         return _number(dotted, value, hint, source)
     if hint is str:
         if dotted == "models.device" and not (isinstance(value, str) and _DEVICE.fullmatch(value)):
             raise ConfigError(
-                f"{source}: 'models.device' must be cpu, cuda or cuda:N, got {_shown(value)}"
+                f"{source}: 'models.device' must be cpu, cuda or cuda:N, got {short_repr(value)}"
             )
         if not isinstance(value, str):
-            raise ConfigError(f"{source}: '{dotted}' must be text, got {_shown(value)}")
+            raise ConfigError(f"{source}: '{dotted}' must be text, got {short_repr(value)}")
         if len(value) > 4096:
             raise ConfigError(f"{source}: '{dotted}' is {len(value)} characters long")
         return value

@@ -34,7 +34,6 @@ solved before any search (the search runs both).
 from __future__ import annotations
 
 import difflib
-import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,7 +42,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from flexgrasp.config import read_yaml_file
+from flexgrasp.config import read_yaml_file, short_repr
 from flexgrasp.data import DEMO_SCENE
 from flexgrasp.data.objects import GRAB_OBJECTS, load_object
 from flexgrasp.errors import FlexgraspError, MeshError
@@ -157,33 +156,22 @@ def _rotation(entry: dict, where: str) -> np.ndarray:
     return Rotation.from_euler("xyz", angles, degrees=True).as_matrix()
 
 
-_SHORT_REPR = reprlib.Repr()
-_SHORT_REPR.maxlevel, _SHORT_REPR.maxlist, _SHORT_REPR.maxdict = 3, 6, 6
-_SHORT_REPR.maxstring, _SHORT_REPR.maxother, _SHORT_REPR.maxlong = 60, 60, 40
-
-
-def _shown(value: Any) -> str:
-    """A value as the user wrote it, cut short (nested aliases can hold billions of items)."""
-    text = _SHORT_REPR.repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
 def _vector(entry: dict, key: str, where: str, default=None) -> np.ndarray:
     value = entry.get(key, default)
     if value is None:
         raise SceneError(f"{where}: '{key}' is missing")
     out = _numbers(value)
     if out is None:
-        raise SceneError(f"{where}: '{key}' must be three numbers, got {_shown(value)}")
+        raise SceneError(f"{where}: '{key}' must be three numbers, got {short_repr(value)}")
     if not np.isfinite(out).all():
-        raise SceneError(f"{where}: '{key}' must be finite, got {_shown(value)}")
+        raise SceneError(f"{where}: '{key}' must be finite, got {short_repr(value)}")
     return out
 
 
 def _mesh_path(value: Any, base: Path, where: str) -> Path:
     """The mesh file an entry names (``~`` expanded, relative to the scene file)."""
     if not isinstance(value, str) or not value.strip():
-        raise SceneError(f"{where}: 'mesh' must be a file name, got {_shown(value)}")
+        raise SceneError(f"{where}: 'mesh' must be a file name, got {short_repr(value)}")
     try:
         path = Path(value).expanduser()
     except RuntimeError:  # ~user that does not exist
@@ -231,7 +219,7 @@ def _entry_mesh(entry: Any, base: Path, units: str, where: str) -> tuple[trimesh
     if (size <= 0).any() or size.max() < MIN_EXTENT_M or size.max() > MAX_EXTENT_M:
         raise SceneError(
             f"{where}: box sides must be positive with the largest in "
-            f"{MIN_EXTENT_M}-{MAX_EXTENT_M} m, got {_shown(entry['box'])} {units}"
+            f"{MIN_EXTENT_M}-{MAX_EXTENT_M} m, got {short_repr(entry['box'])} {units}"
         )
     return trimesh.creation.box(extents=size), "box"
 
@@ -244,7 +232,7 @@ def _scene_file_parts(data: dict, base: Path, units: str, source: str) -> list[S
         return []
     up = data.get("up")
     if up is not None and up not in ("y", "z"):
-        raise SceneError(f"{source}: 'up' must be y (glTF's convention) or z, got {_shown(up)}")
+        raise SceneError(f"{source}: 'up' must be y (glTF's convention) or z, got {short_repr(up)}")
     path = _mesh_path(data["scene_file"], base, f"{source}: scene_file")
     try:
         return load_scene_parts(path, units=units, up=up)
@@ -270,7 +258,9 @@ def _pick_node(
         )
     name = entry["scene_node"]
     if not isinstance(name, str):
-        raise SceneError(f"{where}: 'scene_node' must be a node or mesh name, got {_shown(name)}")
+        raise SceneError(
+            f"{where}: 'scene_node' must be a node or mesh name, got {short_repr(name)}"
+        )
     picked = [i for i, p in enumerate(parts) if p.node == name]
     picked = picked or [i for i, p in enumerate(parts) if p.mesh_name == name]
     if len(picked) != 1:
@@ -294,7 +284,7 @@ def scene_from_dict(data: dict, base: Path | None = None, source: str = "<scene>
     units = data.get("units", "m")
     if not isinstance(units, str) or units not in UNIT_SCALE:
         raise SceneError(
-            f"{source}: unknown units {_shown(units)}; use one of {sorted(UNIT_SCALE)}"
+            f"{source}: unknown units {short_repr(units)}; use one of {sorted(UNIT_SCALE)}"
         )
     _unknown_keys(data, TOP_KEYS, source)
     if "object" not in data:
@@ -317,45 +307,37 @@ def scene_from_dict(data: dict, base: Path | None = None, source: str = "<scene>
         w = f"{source}: obstacles[{i}]"
         mesh, _ = _entry_mesh(entry, base, units, w)
         obstacles.append(_place(mesh, entry, UNIT_SCALE[units], w, center=False))
-    for what, mesh in [("object", obj)] + [(f"obstacles[{i}]", m) for i, m in enumerate(obstacles)]:
-        far = float(np.abs(mesh.bounds).max())
-        if far > MAX_COORD_M:
-            raise SceneError(
-                f"{source}: {what} reaches {far:.3g} m from the origin; keep the scene within "
-                f"{MAX_COORD_M:g} m of it (move the file's positions, or check its units)"
-            )
     name = data.get("name") or (Path(source).stem if source != "<scene>" else "scene")
     if not isinstance(name, (str, int, float)) or len(str(name)) > 200:
-        raise SceneError(f"{source}: 'name' must be a short text, got {_shown(name)}")
-    return Scene(obj, obstacles, name=str(name), source=source, object_name=object_name)
+        raise SceneError(f"{source}: 'name' must be a short text, got {short_repr(name)}")
+    scene = Scene(obj, obstacles, name=str(name), source=source, object_name=object_name)
+    return validate_scene(scene, where=source)
 
 
-def validate_scene(scene: Scene) -> Scene:
+def validate_scene(scene: Scene, where: str | None = None) -> Scene:
     """Raise :class:`SceneError` for a :class:`Scene` no search can use, whoever built it:
     empty meshes, non-finite vertices, faces indexing missing vertices, coordinates further
     than :data:`MAX_COORD_M` from the origin (``load_scene`` checks all this as it reads;
-    scenes built in Python reach the search through here)."""
+    scenes built in Python reach the search through here). where: how errors name the scene
+    (default: its name)."""
+    where = where or scene.name
     named = [("object", scene.object_mesh)]
     named += [(f"obstacles[{i}]", m) for i, m in enumerate(scene.obstacles)]
     for what, mesh in named:
         if not isinstance(mesh, trimesh.Trimesh):
-            raise SceneError(
-                f"{scene.name}: {what} is a {type(mesh).__name__}, not a trimesh.Trimesh"
-            )
+            raise SceneError(f"{where}: {what} is a {type(mesh).__name__}, not a trimesh.Trimesh")
         v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
         if len(v) == 0 or len(f) == 0:
-            raise SceneError(
-                f"{scene.name}: {what} has no {'vertices' if len(v) == 0 else 'faces'}"
-            )
+            raise SceneError(f"{where}: {what} has no {'vertices' if len(v) == 0 else 'faces'}")
         if not np.isfinite(v).all():
-            raise SceneError(f"{scene.name}: {what} has non-finite vertex coordinates (NaN or inf)")
+            raise SceneError(f"{where}: {what} has non-finite vertex coordinates (NaN or inf)")
         if f.min() < 0 or f.max() >= len(v):
-            raise SceneError(f"{scene.name}: {what} has faces indexing vertices that do not exist")
+            raise SceneError(f"{where}: {what} has faces indexing vertices that do not exist")
         far = float(np.abs(v).max())
         if far > MAX_COORD_M:
             raise SceneError(
-                f"{scene.name}: {what} reaches {far:.3g} m from the origin; keep the scene within "
-                f"{MAX_COORD_M:g} m of it"
+                f"{where}: {what} reaches {far:.3g} m from the origin; keep the scene within "
+                f"{MAX_COORD_M:g} m of it (move the file's positions, or check its units)"
             )
     return scene
 
