@@ -69,6 +69,12 @@ class Ablation(StrEnum):
     no_flat_feet = "no_flat_feet"
     no_effort = "no_effort"
     no_posture = "no_posture"
+    # the finishing steps after the search (not in the paper): the arm onto the grasp, the
+    # fingers onto the object
+    no_reach = "no_reach"
+    no_contact = "no_contact"
+    # the paper's FLEX exactly: no posture terms, no finishing steps
+    paper = "paper"
 
 
 #: dotted key -> the choices it accepts
@@ -175,6 +181,19 @@ class SearchConfig:
     w_flat_feet: float = 5.0
     w_effort: float = 0.0005
     wrist_weight: float = 3.0
+    # finishing (not in the paper; flexgrasp/search/finishing.py, docs/method.md
+    # "Finishing"): after the search, Adam steps on the kept humans' right-arm joints bring
+    # the hand onto the grasp (0 steps: none), then steps on their finger joints bring the
+    # hand vertices within contact_band_m of the object to contact_gap_m of its surface,
+    # pushing out any inside the object or the obstacles (0 steps: fingers as decoded)
+    reach_steps: int = 30
+    reach_lr: float = 0.001  # radians per step (Adam): the hand moves ~0.5 mm a step
+    contact_steps: int = 30
+    contact_lr: float = 0.02  # radians per step (Adam)
+    contact_band_m: float = 0.01
+    contact_gap_m: float = 0.0015
+    w_contact_penetration: float = 30.0  # per squared depth, against 1 per squared gap
+    w_contact_prior: float = 1.0  # per squared radian of finger change (1e-4 m^2 units)
     hand_match_vertices: int = 256  # right-hand vertices matched in the search (0: all)
     # RefineNet passes in the last iterations and the result (None: the prior's own number,
     # anny 1, GrabNet 3)
@@ -310,6 +329,14 @@ BOUNDS: dict[str, Bounds] = {
     "search.w_flat_feet": _WEIGHT,
     "search.w_effort": _WEIGHT,
     "search.wrist_weight": _SCALE,
+    "search.reach_steps": Bounds(0, 1e4),
+    "search.reach_lr": Bounds(0, 1),
+    "search.contact_steps": Bounds(0, 1e4),
+    "search.contact_lr": Bounds(0, 1),
+    "search.contact_band_m": Bounds(0, 0.1),
+    "search.contact_gap_m": Bounds(0, 0.01),
+    "search.w_contact_penetration": _WEIGHT,
+    "search.w_contact_prior": _WEIGHT,
     "search.hand_match_vertices": Bounds(0, 1e5),
     "search.grasp_refine_iters": Bounds(0, 20),
     "search.grasp_refine_from_iter": _ITER,

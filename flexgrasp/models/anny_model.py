@@ -333,6 +333,10 @@ class AnnyBody(BodyModel):
         self.layer = _AnnyLayer("anny", "anny", self.phenotype)
         self.body_joint_names = list(ANNY_BODY_JOINTS)
         self.hand_joint_names = list(ANNY_HAND_JOINTS)
+        arm = ("clavicle", "shoulder01", "upperarm", "lowerarm", "wrist")
+        self.right_arm_joint_names = [
+            n for n in self.body_joint_names if n.endswith(".R") and n.startswith(arm)
+        ]
         self.joint_names = self.layer.bone_labels
         self.register_buffer(
             "_body_idx", self.layer.bone_index(self.body_joint_names), persistent=False

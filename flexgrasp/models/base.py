@@ -176,6 +176,14 @@ class BodyModel(MeshModel):
     body_joint_names: list[str]
     #: names of the right-hand finger joints driven by ``right_hand_pose``
     hand_joint_names: list[str]
+    #: names of the ``body_pose`` joints from the right collarbone to the right wrist (what
+    #: moves the right hand and nothing below the chest)
+    right_arm_joint_names: list[str]
+
+    @property
+    def right_arm_joints(self) -> list[int]:
+        """Indices into ``body_pose``'s second axis of :attr:`right_arm_joint_names`."""
+        return [self.body_joint_names.index(n) for n in self.right_arm_joint_names]
 
     @property
     def num_body_joints(self) -> int:

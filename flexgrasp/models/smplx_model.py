@@ -200,6 +200,12 @@ class SmplxBody(BodyModel):
             raise ModelFileError(f"{ids_file}: vertex ids exceed the SMPL-X vertex count")
         self.body_joint_names = list(JOINT_NAMES[1:22])
         self.hand_joint_names = list(JOINT_NAMES[40:55])
+        self.right_arm_joint_names = [
+            "right_collar",
+            "right_shoulder",
+            "right_elbow",
+            "right_wrist",
+        ]
         b = (
             torch.zeros(1, 10)
             if betas is None

@@ -112,3 +112,18 @@ def flat_feet_loss(
 def static_effort_loss(torques: torch.Tensor) -> torch.Tensor:
     """Summed gravity torques (N m): torques (B, T) at the joints -> (B,)."""
     return torques.abs().sum(1)
+
+
+# ------------------------------------------------------------------------------ finger contact
+# Not in the paper: after the search, the kept humans' fingers are closed onto the object
+# (:mod:`flexgrasp.search.contact`), so that a hand that ends a few millimetres short of the
+# surface touches it. ``sd`` here is the exact signed distance of hand vertices to the object.
+def finger_gap_loss(sd: torch.Tensor, near: torch.Tensor, gap_m: float) -> torch.Tensor:
+    """Summed squared gap (m^2) beyond ``gap_m`` of the hand vertices that started near the
+    object: sd (B, H), near (B, H) bool -> (B,)."""
+    return (torch.relu(sd - gap_m).square() * near.to(sd)).sum(1)
+
+
+def penetration_depth_loss(sd: torch.Tensor) -> torch.Tensor:
+    """Summed squared depth (m^2) of points inside a surface: sd (B, H) -> (B,)."""
+    return torch.relu(-sd).square().sum(1)

@@ -33,7 +33,14 @@ from flexgrasp.posture import (
     segment_average,
     segment_centres,
 )
-from flexgrasp.priors import GraspPrior, PoseGroundPrior, PosePrior, ground_orientation, load_priors
+from flexgrasp.priors import (
+    Grasp,
+    GraspPrior,
+    PoseGroundPrior,
+    PosePrior,
+    ground_orientation,
+    load_priors,
+)
 from flexgrasp.scene import Scene
 from flexgrasp.search.losses import (
     balance_loss,
@@ -64,7 +71,10 @@ _POSTURE_OFF = {
     "no_flat_feet": ("flat_feet",),
     "no_effort": ("effort",),
     "no_posture": ("free_arm", "balance", "flat_feet", "effort"),
+    "paper": ("free_arm", "balance", "flat_feet", "effort"),
 }
+#: the finishing steps (:mod:`.finishing`) each ablation leaves out
+_FINISH_OFF = {"no_reach": ("reach",), "no_contact": ("contact",), "paper": ("reach", "contact")}
 #: the candidate variables each ablation keeps at their starting values
 FROZEN_BY_ABLATION: dict[str, tuple[str, ...]] = {
     "no_grasp_opt": ("alpha", "grasp_latent"),
@@ -122,6 +132,17 @@ class Candidates:
 
 
 @dataclass
+class Finish:
+    """What the finishing steps (:mod:`.finishing`) change in the kept humans: offsets (B, Ja,
+    3) axis-angle (radians) added to the decoded pose's right-arm joints
+    (``BodyModel.right_arm_joints``), and the finger rotations (B, Jh, 3, 3) of the body and of
+    the grasp's hand. The pose-ground prior still reads the decoded pose."""
+
+    arm_offset: torch.Tensor | None = None
+    fingers: torch.Tensor | None = None
+
+
+@dataclass
 class Evaluation:
     """Losses (B,) per term and in total, with what they were computed from."""
 
@@ -175,6 +196,11 @@ class GraspProblem:
         self.use_ground_prior = s.ablation != "no_pose_ground"
         #: candidate variables held at their starting values
         self.frozen = FROZEN_BY_ABLATION.get(s.ablation, ())
+        off = _FINISH_OFF.get(s.ablation, ())
+        #: Adam steps of the finishing (:mod:`.finishing`): the right arm onto the grasp, the
+        #: fingers onto the object (0: none)
+        self.reach_steps = 0 if "reach" in off else s.reach_steps
+        self.contact_steps = 0 if "contact" in off else s.contact_steps
         self.device = torch.device(cfg.models.device)
         obj = scene.object_mesh
         self.object_center = torch.tensor(scene.object_center, dtype=torch.float32)
@@ -335,7 +361,11 @@ class GraspProblem:
 
     # ---------------------------------------------------------------- evaluation
     def evaluate(
-        self, c: Candidates, refine_iters: int | None = 0, full: bool = False
+        self,
+        c: Candidates,
+        refine_iters: int | None = 0,
+        full: bool = False,
+        finish: Finish | None = None,
     ) -> Evaluation:
         """Losses of the candidates, weighted by :attr:`weights`; differentiable w.r.t. every
         candidate tensor.
@@ -343,6 +373,8 @@ class GraspProblem:
         refine_iters: RefineNet passes of the grasp prior (None: the prior's own number).
         full: pose all body vertices and all hand vertices (final results), else the search
         subsets.
+        finish: the finishing steps' changes (:class:`Finish`), applied after the pose-ground
+        prior; the grasp's hand takes the finished fingers at the grasp prior's wrist.
         """
         s = self.cfg.search
         pose = self.pose_prior.decode(c.pose_latent)
@@ -360,6 +392,15 @@ class GraspProblem:
             refine_iters=refine_iters,
         )
         fingers = grasp.hand_pose if grasp.hand_rotmat is None else grasp.hand_rotmat
+        if finish is not None and finish.arm_offset is not None:
+            pose = pose.clone()
+            pose[:, self.body.right_arm_joints] += finish.arm_offset
+        if finish is not None and finish.fingers is not None:
+            fingers = finish.fingers
+            hand = self.body.make_hand_model()
+            ids = None if full else self.hand_model_ids
+            at_wrist = hand(fingers, grasp.global_orient, grasp.transl, vertex_ids=ids)
+            grasp = Grasp(grasp.global_orient, grasp.transl, at_wrist.vertices, hand_rotmat=fingers)
         out = self.body(
             pose,
             global_orient=orient,

@@ -26,6 +26,7 @@ from flexgrasp.scene import (
     validate_scene,
 )
 from flexgrasp.search.baselines import cmaes_search, ranking_search
+from flexgrasp.search.finishing import finish
 from flexgrasp.search.flex import flex_search
 from flexgrasp.search.outcome import Progress, SearchOutcome
 from flexgrasp.search.problem import LOSS_TERMS, GraspProblem, Models
@@ -98,8 +99,8 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
     floor), compute their losses on all vertices and the paper's metrics."""
     cfg, s = problem.cfg, problem.cfg.search
     c = outcome.candidates
-    with torch.no_grad():
-        ev = problem.evaluate(c, refine_iters=s.grasp_refine_iters, full=True)
+    ev, timings = finish(problem, c, s.grasp_refine_iters)
+    info["timings"].update(timings)
     verts = ev.vertices.cpu().numpy()
     hand_verts = ev.grasp_vertices.cpu().numpy()
     body, vs = problem.body, problem.body.vertex_sets

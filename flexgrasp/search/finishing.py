@@ -1,0 +1,173 @@
+"""Finishing: the kept humans' right arm brought onto the grasp, then their fingers onto the
+object, after the search. Not in the paper (``search.ablation=paper`` leaves both out).
+
+Why: the search ranks bodies whose hand is a few millimetres from the grasp (the latent
+search stops there: 500 iterations, then the best 16), and the grasp prior's hands end a few
+millimetres short of the object's surface in places, while the paper's contact counts an
+object vertex only within 1 mm of the human. Both gaps are small; closing them by direct
+steps on a few joints, with everything else fixed, costs a fraction of a second and leaves
+the postures the priors chose as they were.
+
+1. **Reach** (``search.reach_steps``, ablation ``no_reach``): Adam steps (``search.reach_lr``
+   radians a step: the hand moves ~0.5 mm a step, below the gaps it closes) on offsets to the
+   decoded pose's right-arm joints (collarbone to wrist: ``BodyModel.right_arm_joints``) that
+   lower the paper's hand-matching and obstacle terms (the search's weights and vertex
+   subsets), within the joint limits. The pose-ground prior keeps reading the decoded pose.
+2. **Contact** (``search.contact_steps``, ablation ``no_contact``): Adam steps on the finger
+   joints of the body's hand, at the wrist the reach left: hand vertices that start within
+   ``search.contact_band_m`` of the object are drawn to ``search.contact_gap_m`` of its surface
+   (just outside: triangles between vertices on the surface would cut into the object), any
+   inside the object or the obstacles pushed out (``search.w_contact_penetration``), the change
+   kept small (``search.w_contact_prior``) and within the joint limits. Distances to the object
+   are exact (the bounding-volume hierarchy of :class:`ExactSDF`): the band is thinner than the
+   search grid's voxels. The same fingers go to the grasp's hand at the grasp prior's wrist,
+   so that the hand-matching residual keeps measuring how well the body reached the grasp.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import roma
+import torch
+
+from flexgrasp.config import SearchConfig
+from flexgrasp.geometry.sdf import ExactSDF
+from flexgrasp.models import HandModel
+from flexgrasp.search.losses import (
+    finger_gap_loss,
+    hand_match_loss,
+    obstacle_intersection_loss,
+    penetration_depth_loss,
+)
+from flexgrasp.search.problem import Candidates, Evaluation, Finish, GraspProblem
+
+#: hand vertices further than this (m) from the object at the start cannot reach it in a few
+#: degrees: they are not queried
+_REACHABLE_M = 0.03
+#: squared distances (m^2) scaled to the order of the finger prior's squared radians
+_CONTACT_SCALE = 1e4
+
+
+def reach_grasp(problem: GraspProblem, c: Candidates, ev: Evaluation) -> torch.Tensor:
+    """Offsets (B, Ja, 3) axis-angle (radians) to the right-arm joints of the candidates ``c``
+    (evaluated in full as ``ev``) after ``problem.reach_steps`` Adam steps (module docstring)."""
+    s, body = problem.cfg.search, problem.body
+    arm = body.right_arm_joints
+    pose0 = ev.body_pose.detach()
+    fingers = roma.rotvec_to_rotmat(ev.hand_pose.detach())
+    grasp_hand = ev.grasp_vertices.detach()[:, problem.hand_model_ids]
+    offset = torch.zeros(len(pose0), len(arm), 3, device=pose0.device, requires_grad=True)
+    opt = torch.optim.Adam([offset], lr=s.reach_lr)
+    w = problem.weights
+    for _ in range(problem.reach_steps):
+        pose = pose0.clone()
+        pose[:, arm] = pose0[:, arm] + offset
+        out = body(
+            pose,
+            global_orient=ev.global_orient,
+            right_hand_pose=fingers,
+            vertex_ids=problem.search_ids,
+        )
+        verts = out.vertices + ev.transl[:, None]  # the floor contact stays where it was
+        apart = hand_match_loss(verts[:, problem.pos_hand], grasp_hand, problem.hand_weights)
+        inside = obstacle_intersection_loss(problem.obstacle_sd(verts))
+        loss = w["hand_match"] * apart + w["obstacle_inter"] * inside
+        if body.limits is not None:
+            loss = loss + body.limits.penalty(pose)
+        opt.zero_grad(set_to_none=True)
+        loss.sum().backward()
+        opt.step()
+    return offset.detach()
+
+
+def close_fingers(
+    hand: HandModel,
+    fingers: torch.Tensor,
+    wrist_rot: torch.Tensor,
+    wrist_pos: torch.Tensor,
+    object_sdf: ExactSDF,
+    obstacle_sd: Callable[[torch.Tensor], torch.Tensor],
+    s: SearchConfig,
+    steps: int,
+) -> torch.Tensor:
+    """Finger rotations (B, Jh, 3, 3) after ``steps`` Adam steps from ``fingers`` (module
+    docstring), the hand's wrist fixed at ``wrist_rot`` (B, 3, 3), ``wrist_pos`` (B, 3) m.
+
+    obstacle_sd: points (..., 3) -> signed distance (...) m to the obstacles' own surface."""
+    limits = hand.limits.to(fingers.device) if hand.limits is not None else None
+    with torch.no_grad():
+        start = hand(fingers, wrist_rot, wrist_pos).vertices  # (B, H, 3)
+        reach = object_sdf.unsigned_distance(start.reshape(-1, 3).cpu().numpy())
+        reach = torch.as_tensor(reach, device=start.device).reshape(start.shape[:2])
+        ids = torch.nonzero((reach < _REACHABLE_M).any(0)).squeeze(1)
+        if len(ids) == 0 or steps == 0:  # no hand near the object: nothing to close
+            return fingers
+        near = object_sdf(start[:, ids]).abs() < s.contact_band_m
+    delta = torch.zeros(fingers.shape[:-1], device=fingers.device, requires_grad=True)
+    opt = torch.optim.Adam([delta], lr=s.contact_lr)
+    for _ in range(steps):
+        rot = fingers @ roma.rotvec_to_rotmat(delta)
+        verts = hand(rot, wrist_rot, wrist_pos, vertex_ids=ids).vertices
+        sd = object_sdf(verts)
+        depth = penetration_depth_loss(sd) + penetration_depth_loss(obstacle_sd(verts))
+        loss = _CONTACT_SCALE * (
+            finger_gap_loss(sd, near, s.contact_gap_m) + s.w_contact_penetration * depth
+        ) + s.w_contact_prior * delta.square().sum((1, 2))
+        if limits is not None:
+            loss = loss + limits.penalty(roma.rotmat_to_rotvec(rot))
+        opt.zero_grad(set_to_none=True)
+        loss.sum().backward()
+        opt.step()
+    with torch.no_grad():
+        return fingers @ roma.rotvec_to_rotmat(delta)
+
+
+def _close_body_fingers(problem: GraspProblem, ev: Evaluation) -> torch.Tensor:
+    """:func:`close_fingers` for the bodies evaluated in full as ``ev``, at their own wrists."""
+    body = problem.body
+    fingers = roma.rotvec_to_rotmat(ev.hand_pose.detach())
+    with torch.no_grad():
+        out = body(ev.body_pose, global_orient=ev.global_orient, right_hand_pose=fingers)
+        wrist_rot, wrist_pos = body.right_wrist_frame(out)
+    margin = problem.cfg.geometry.obstacle_margin_m  # the obstacles' own surface, not thickened
+    return close_fingers(
+        body.make_hand_model(),
+        fingers,
+        wrist_rot,
+        wrist_pos + ev.transl,
+        ExactSDF([problem.scene.object_mesh], margin_m=0.0),
+        lambda p: problem.obstacle_sd(p) + margin,
+        problem.cfg.search,
+        problem.contact_steps,
+    )
+
+
+def finish(
+    problem: GraspProblem, c: Candidates, refine_iters: int | None
+) -> tuple[Evaluation, dict[str, float]]:
+    """The kept candidates ``c`` evaluated in full after the finishing steps the problem
+    allows (reach, then contact), and the seconds each took."""
+    with torch.no_grad():
+        ev = problem.evaluate(c, refine_iters=refine_iters, full=True)
+    timings: dict[str, float] = {}
+    if len(c) == 0:
+        return ev, timings
+    done = Finish()
+    if problem.reach_steps:
+        t0 = time.perf_counter()
+        done.arm_offset = reach_grasp(problem, c, ev)
+        with torch.no_grad():
+            ev = problem.evaluate(c, refine_iters=refine_iters, full=True, finish=done)
+        timings["reach_s"] = round(time.perf_counter() - t0, 3)
+    if problem.contact_steps:
+        t0 = time.perf_counter()
+        done.fingers = _close_body_fingers(problem, ev)
+        with torch.no_grad():
+            ev = problem.evaluate(c, refine_iters=refine_iters, full=True, finish=done)
+        timings["contact_s"] = round(time.perf_counter() - t0, 3)
+    return ev, timings
+
+
+__all__ = ["close_fingers", "finish", "reach_grasp"]

@@ -1,0 +1,120 @@
+"""The finishing steps after the search: the right arm onto the grasp, the fingers onto the
+object; each switched off by its ablation, both by ``paper``."""
+
+import numpy as np
+import pytest
+import torch
+
+from flexgrasp.config import Config
+from flexgrasp.data.objects import load_object
+from flexgrasp.geometry.rotations import approach_frames
+from flexgrasp.geometry.sampling import fibonacci_sphere
+from flexgrasp.geometry.sdf import ExactSDF
+from flexgrasp.metrics import object_contact_penetration
+from flexgrasp.scene import DEMO_SCENE, load_scene
+from flexgrasp.search import Models
+from flexgrasp.search.finishing import close_fingers, finish
+from flexgrasp.search.flex import flex_search
+from flexgrasp.search.problem import GraspProblem
+
+SMALL = [
+    "search.latents=24",
+    "search.iters=40",
+    "search.prune_iters=[10,20]",
+    "search.keep=6",
+    "search.grasp_refine_from_iter=30",
+    "search.lr_drop_iter=30",
+    "geometry.sdf_voxel_m=0.02",
+]
+
+
+@pytest.fixture(scope="module")
+def models():
+    return Models.load(Config())
+
+
+@pytest.fixture(scope="module")
+def searched(models):
+    """A small search on the demo scene, and its kept candidates."""
+    problem = GraspProblem(load_scene(DEMO_SCENE), models, Config().with_overrides(SMALL))
+    return problem, flex_search(problem).candidates
+
+
+def _apart_mm(ev, body) -> np.ndarray:
+    vs = body.vertex_sets
+    d = ev.vertices[:, vs.right_hand] - ev.grasp_vertices[:, vs.hand_vertex_ids]
+    return 1000 * d.norm(dim=-1).mean(1).numpy()
+
+
+@pytest.mark.parametrize(
+    "ablation, reach, contact",
+    [
+        ("none", True, True),
+        ("no_reach", False, True),
+        ("no_contact", True, False),
+        ("paper", False, False),
+        ("no_posture", True, True),
+    ],
+)
+def test_each_ablation_owns_its_finishing_steps(models, ablation, reach, contact):
+    problem = GraspProblem(
+        load_scene(DEMO_SCENE), models, Config().with_overrides([f"search.ablation={ablation}"])
+    )
+    assert (problem.reach_steps > 0) == reach and (problem.contact_steps > 0) == contact
+    if ablation == "paper":  # the paper's FLEX: no posture term either
+        assert all(problem.weights[t] == 0 for t in ("free_arm", "balance", "flat_feet", "effort"))
+
+
+def test_reach_brings_the_body_hand_onto_the_grasp(searched):
+    problem, cand = searched
+    problem.contact_steps = 0
+    steps = problem.reach_steps
+    problem.reach_steps = 0
+    before, _ = finish(problem, cand, None)
+    problem.reach_steps = steps
+    after, timings = finish(problem, cand, None)
+    a, b = _apart_mm(before, problem.body), _apart_mm(after, problem.body)
+    assert "reach_s" in timings
+    # closer on the whole; no hand much further (the obstacles may hold one back)
+    assert b.mean() < a.mean() - 1.0 and (b < a + 1.0).all(), (a, b)
+    # only the right arm moved, by offsets of at most a few degrees per joint
+    arm = problem.body.right_arm_joints
+    others = np.setdiff1d(np.arange(problem.body.num_body_joints), arm)
+    assert torch.equal(after.body_pose[:, others], before.body_pose[:, others])
+    moved = (after.body_pose[:, arm] - before.body_pose[:, arm]).norm(dim=-1)
+    assert 0 < float(moved.max()) < np.deg2rad(5)
+    # the pose-ground prior's orientation and the floor contact are kept
+    assert torch.equal(after.global_orient, before.global_orient)
+    assert float(after.vertices[..., 2].amin(1).abs().max()) < 1e-5
+
+
+def test_contact_closes_grasp_fingers_onto_the_object(models):
+    """On the grasp prior's own hands around a mug (the body's hand on the grasp), closing the
+    fingers raises the paper's object contact and keeps the penetration small."""
+    prior = models.grasp_prior
+    hand = models.body.make_hand_model()
+    mug = load_object("mug")
+    code = prior.prepare(mug.vertices, mug.faces)
+    gen = torch.Generator().manual_seed(0)
+    alpha = approach_frames(fibonacci_sphere(8), 2 * np.pi * torch.rand(8, generator=gen))
+    with torch.no_grad():
+        g = prior.decode(torch.zeros(8, prior.latent_dim), alpha, code)
+    sdf = ExactSDF([mug], margin_m=0.0)
+    s = Config().search
+    far = lambda p: p.new_ones(p.shape[:-1])  # noqa: E731 no obstacles
+    closed = close_fingers(hand, g.hand_rotmat, g.global_orient, g.transl, sdf, far, s, 30)
+    with torch.no_grad():
+        before = hand(g.hand_rotmat, g.global_orient, g.transl).vertices.numpy()
+        after = hand(closed, g.global_orient, g.transl).vertices.numpy()
+    faces = np.asarray(hand.faces)
+    ov = np.asarray(mug.vertices)
+    cp0 = np.array([object_contact_penetration(ov, v, faces) for v in before])
+    cp1 = np.array([object_contact_penetration(ov, v, faces) for v in after])
+    assert cp1[:, 0].mean() > 1.3 * cp0[:, 0].mean(), (cp0, cp1)
+    assert cp1[:, 1].mean() < cp0[:, 1].mean() + 1.0
+    # the wrist stays; fingers within the band close onto the mug by up to a few centimetres
+    change = np.linalg.norm(after - before, axis=-1)
+    assert change.max() < 0.04 and change.mean() < 0.01
+    # no steps, no change
+    same = close_fingers(hand, g.hand_rotmat, g.global_orient, g.transl, sdf, far, s, 0)
+    assert torch.equal(same, g.hand_rotmat)
