@@ -22,12 +22,15 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/flexgrasp demo --out $(OUT)
 
-# Debian's packages: headless Chromium (the viewer tests) and the Sweet Home 3D furniture
-# libraries (real furniture: benchmark, benches, tests); sudo when not root
+# Debian's packages: headless Chromium (the viewer tests), the Sweet Home 3D furniture
+# libraries (real furniture: benchmark, benches, tests) and Blender with the numpy its glTF
+# importer needs (the client of the exports, in the tests); sudo when not root
 system-deps:
-	@{ command -v chromium >/dev/null 2>&1 && [ -d /usr/share/sweethome3d/furniture ]; } || \
+	@{ command -v chromium >/dev/null 2>&1 && [ -d /usr/share/sweethome3d/furniture ] && \
+	  command -v blender >/dev/null 2>&1 && [ -d /usr/lib/python3/dist-packages/numpy ]; } || \
 	  { S=$$([ "$$(id -u)" -eq 0 ] || echo sudo); \
-	  $$S apt-get update -qq && $$S apt-get install -y -qq chromium sweethome3d-furniture; }
+	  $$S apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$S apt-get install -y -qq \
+	  chromium sweethome3d-furniture blender python3-numpy; }
 
 test: $(STAMP) system-deps
 	$(BIN)/python -m pytest -q

@@ -29,6 +29,7 @@ import trimesh
 from flexgrasp.errors import FlexgraspError
 from flexgrasp.scene import Scene
 from flexgrasp.viz.preview import preview_image
+from flexgrasp.viz.render import OBJECT_RGB, OBSTACLE_RGB, distinct_colors, rgb
 
 ARRAY_KEYS = (
     "body_pose",
@@ -160,12 +161,15 @@ class Result:
                 obstacle_faces=np.asarray(obstacles.faces),
             )
         written.append(_atomic(out / "result.npz", lambda p: np.savez_compressed(p, **arrays)))
+        colors = distinct_colors(max(len(self), 1))  # the viewer's, sample by sample
         for k in range(len(self)):
             mesh = trimesh.Trimesh(self.vertices[k], self.faces, process=False)
+            mesh = _coloured(mesh, colors[k])
             written.append(
                 _atomic(out / f"sample_{k:02d}.ply", lambda p, m=mesh: m.export(p, "ply"))
             )
-        written.append(_atomic(out / "object.ply", lambda p: obj.export(p, "ply")))
+        obj_ply = _coloured(trimesh.Trimesh(obj.vertices, obj.faces, process=False), OBJECT_RGB)
+        written.append(_atomic(out / "object.ply", lambda p: obj_ply.export(p, "ply")))
         scene_mesh = _scene_mesh(self.scene)
         written.append(_atomic(out / "scene.ply", lambda p: scene_mesh.export(p, "ply")))
         if preview and len(self):
@@ -190,14 +194,18 @@ class Result:
 
 def _scene_mesh(scene: Scene) -> trimesh.Trimesh:
     """Object (orange) and obstacles (grey) in one coloured mesh."""
-    parts = []
-    for mesh, rgba in [(scene.object_mesh, (230, 120, 30, 255))] + [
-        (o, (170, 170, 165, 255)) for o in scene.obstacles
-    ]:
-        m = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
-        m.visual.vertex_colors = np.tile(np.array(rgba, dtype=np.uint8), (len(m.vertices), 1))
-        parts.append(m)
-    return trimesh.util.concatenate(parts)
+    parts = [(scene.object_mesh, OBJECT_RGB)] + [(o, OBSTACLE_RGB) for o in scene.obstacles]
+    return trimesh.util.concatenate(
+        [_coloured(trimesh.Trimesh(m.vertices, m.faces, process=False), c) for m, c in parts]
+    )
+
+
+def _coloured(mesh: trimesh.Trimesh, color) -> trimesh.Trimesh:
+    """``mesh`` with every vertex of one colour: 8-bit RGB, or floats 0-1."""
+    c = rgb(color) if all(isinstance(x, float) for x in color) else tuple(color)
+    rgba = np.array([*c, 255], dtype=np.uint8)
+    mesh.visual.vertex_colors = np.tile(rgba, (len(mesh.vertices), 1))
+    return mesh
 
 
 def _atomic(path: Path, write) -> Path:

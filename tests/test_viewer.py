@@ -1,6 +1,11 @@
 """The viewer in headless Chromium, the static HTML export, mesh exports and the offscreen
 renders."""
 
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -73,17 +78,70 @@ def _read_png(path):
 
 def test_exports(result_dir, tmp_path):
     from flexgrasp.viewer import export_meshes
+    from flexgrasp.viewer.export import ROOT_NODE
+    from flexgrasp.viz.render import OBJECT_RGB
 
     glb = trimesh.load(export_meshes(result_dir, "glb", tmp_path / "s.glb"))
     assert {"obstacles", "object", "sample_00", "sample_02"} <= set(glb.geometry)
     assert len(glb.geometry["sample_01"].vertices) == 13718
+    # y-up: the meshes keep flexgrasp's z-up coordinates under one root node that turns them
+    transform, geometry = glb.graph["sample_00"]
+    assert ROOT_NODE in glb.graph.nodes and geometry == "sample_00"
+    up = trimesh.transform_points(glb.geometry["sample_00"].vertices, transform)
+    assert abs(up[:, 1].min()) < 1e-4 and up[:, 1].max() > 1.4  # standing along +y
+    material = glb.geometry["object"].visual.material
+    assert np.allclose(np.asarray(material.baseColorFactor[:3]), OBJECT_RGB, atol=1)
     ply = trimesh.load(export_meshes(result_dir, "ply", tmp_path / "s.ply"))
     assert len(ply.vertices) >= 3 * 13718 and ply.visual.vertex_colors.shape[1] == 4
-    text = export_meshes(result_dir, "obj", tmp_path / "s.obj").read_text()
+    assert abs(ply.vertices[:, 2].min()) < 1e-4  # PLY stays z-up
+    obj = export_meshes(result_dir, "obj", tmp_path / "s.obj")
+    text = obj.read_text()
     names = [ln.split()[1] for ln in text.splitlines() if ln.startswith(("o ", "g "))]
     assert {"object", "obstacles", "sample_00", "sample_02"} <= set(names)
+    assert "mtllib s.mtl" in text and "newmtl object" in (tmp_path / "s.mtl").read_text()
+    ys = np.array([float(ln.split()[2]) for ln in text.splitlines() if ln.startswith("v ")])
+    assert abs(ys.min()) < 1e-4 and ys.max() > 1.4  # y-up
     with pytest.raises(ValueError, match="glb, ply or obj"):
         export_meshes(result_dir, "fbx")
+
+
+def test_saved_meshes_have_the_viewers_colours(result_dir):
+    from flexgrasp.viz.render import OBJECT_RGB, distinct_colors, rgb
+
+    first = trimesh.load(result_dir / "sample_00.ply")
+    assert tuple(first.visual.vertex_colors[0, :3]) == rgb(distinct_colors(3)[0])
+    obj = trimesh.load(result_dir / "object.ply")
+    assert tuple(obj.visual.vertex_colors[0, :3]) == OBJECT_RGB
+
+
+BLENDER = shutil.which("blender")
+
+
+@pytest.mark.skipif(BLENDER is None, reason="blender is not installed (make system-deps)")
+@pytest.mark.parametrize("fmt", ["glb", "obj"])
+def test_blender_imports_the_export_upright(result_dir, tmp_path, fmt):
+    """Debian's Blender, headless, imports the export with its own importer: the humans stand
+    on Blender's floor (z-up), 1.4 m or more tall, in the viewer's colours."""
+    from flexgrasp.viewer import export_meshes
+    from flexgrasp.viz.render import OBJECT_RGB
+
+    path = export_meshes(result_dir, fmt, tmp_path / f"s.{fmt}")
+    script = Path(__file__).with_name("blender_import.py")
+    run = subprocess.run(
+        [BLENDER, "-b", "--factory-startup", "--python", str(script), "--", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    lines = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert run.returncode == 0 and lines, run.stdout[-2000:] + run.stderr[-2000:]
+    found = json.loads(lines[-1][len("RESULT ") :])
+    samples = {k: v for k, v in found.items() if k.startswith("sample_")}
+    assert len(samples) == 3
+    for v in samples.values():
+        assert abs(v["min_z"]) < 1e-3 and v["max_z"] > 1.4
+    assert found["object"]["min_z"] > 0.9  # on the shelf, not under the floor
+    assert np.allclose(found["object"]["color"], np.array(OBJECT_RGB) / 255, atol=0.02)
 
 
 @needs_chromium

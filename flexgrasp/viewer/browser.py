@@ -15,8 +15,8 @@ import numpy as np
 import trimesh
 import viser
 
-from flexgrasp.viewer.meshes import OBJECT_RGB, OBSTACLE_RGB, ResultMeshes, load_result_meshes, rgb
-from flexgrasp.viz.render import distinct_colors
+from flexgrasp.viewer.meshes import ResultMeshes, load_result_meshes
+from flexgrasp.viz.render import OBJECT_RGB, OBSTACLE_RGB, distinct_colors, rgb
 
 
 def _sample_text(k: int, row: dict) -> str:

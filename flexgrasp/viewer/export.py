@@ -1,4 +1,12 @@
-"""Mesh exports of a result folder for Blender and game engines: GLB, OBJ, PLY."""
+"""Mesh exports of a result folder for Blender and game engines: GLB, OBJ, PLY.
+
+flexgrasp works z-up (metres); glTF is y-up by its specification and OBJ by convention
+(Blender's OBJ importer reads +Y as up by default). So the GLB's one root node,
+``flexgrasp_z_up``, carries the rotation z-up -> y-up (x, y, z) -> (x, z, -y) above the meshes,
+which stay in flexgrasp's coordinates (an importer that converts y-up to z-up, as Blender's
+does, shows the floor as its floor); OBJ vertices are written rotated, with an MTL file
+beside them; PLY stays z-up, with vertex colours (its readers assume no axis).
+"""
 
 from __future__ import annotations
 
@@ -6,18 +14,25 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from trimesh.visual.material import PBRMaterial
 
 from flexgrasp.errors import ConfigError
-from flexgrasp.viewer.meshes import OBJECT_RGB, OBSTACLE_RGB, load_result_meshes, rgb
-from flexgrasp.viz.render import distinct_colors
+from flexgrasp.viewer.meshes import load_result_meshes
+from flexgrasp.viz.render import OBJECT_RGB, OBSTACLE_RGB, distinct_colors, rgb
 
 #: the formats :func:`export_meshes` writes
 EXPORT_FORMATS = ("glb", "ply", "obj")
+#: the name of the GLB's root node, which turns flexgrasp's z-up into glTF's y-up
+ROOT_NODE = "flexgrasp_z_up"
+#: (4, 4) z-up -> y-up: -90 degrees about x, (x, y, z) -> (x, z, -y)
+Z_UP_TO_Y_UP = trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0])
 
 
 def export_meshes(folder: str | Path, fmt: str, path: str | Path | None = None) -> Path:
     """The scene, object and samples for Blender and game engines: ``glb`` (one node per
-    mesh, coloured), ``obj`` (one object per mesh) or ``ply`` (one mesh, vertex colours)."""
+    mesh under a y-up root node, a PBR material each), ``obj`` (one object per mesh, y-up, an
+    MTL file of the same name) or ``ply`` (one mesh, z-up, vertex colours). The colours are
+    the viewer's."""
     fmt = fmt.lower()
     if fmt not in EXPORT_FORMATS:
         raise ConfigError(f"export format must be glb, ply or obj, got '{fmt}'")
@@ -32,19 +47,31 @@ def export_meshes(folder: str | Path, fmt: str, path: str | Path | None = None) 
         parts.append(
             (f"sample_{k:02d}", trimesh.Trimesh(v, meshes.faces, process=False), rgb(colors[k]))
         )
-    coloured = []
+    if fmt == "ply":
+        coloured = []
+        for _, m, color in parts:
+            m = m.copy()
+            m.visual = trimesh.visual.ColorVisuals(
+                m, vertex_colors=np.tile(np.array([*color, 255], np.uint8), (len(m.vertices), 1))
+            )
+            coloured.append(m)
+        trimesh.util.concatenate(coloured).export(path, file_type="ply")
+        return path
+    scene = trimesh.Scene()
+    scene.graph.update(frame_from=scene.graph.base_frame, frame_to=ROOT_NODE, matrix=Z_UP_TO_Y_UP)
     for name, m, color in parts:
         m = m.copy()
-        m.visual = trimesh.visual.ColorVisuals(
-            m, vertex_colors=np.tile(np.array([*color, 255], np.uint8), (len(m.vertices), 1))
+        material = PBRMaterial(
+            name=name,
+            baseColorFactor=[*color, 255],
+            metallicFactor=0.0,
+            roughnessFactor=0.8,
+            doubleSided=True,  # furniture panels and open meshes show both faces
         )
-        m.metadata["name"] = name
-        coloured.append((name, m))
-    if fmt == "ply":
-        trimesh.util.concatenate([m for _, m in coloured]).export(path, file_type="ply")
+        m.visual = trimesh.visual.TextureVisuals(material=material)
+        scene.add_geometry(m, node_name=name, geom_name=name, parent_node_name=ROOT_NODE)
+    if fmt == "obj":  # OBJ has no nodes: the vertices are written with the root's rotation
+        scene.export(path, file_type="obj", mtl_name=path.with_suffix(".mtl").name)
     else:
-        scene = trimesh.Scene()
-        for name, m in coloured:
-            scene.add_geometry(m, node_name=name, geom_name=name)
         scene.export(path, file_type=fmt)
     return path

@@ -13,9 +13,6 @@ import trimesh
 from flexgrasp.errors import FlexgraspError
 from flexgrasp.result import load_result_arrays
 
-OBJECT_RGB = (240, 115, 25)
-OBSTACLE_RGB = (165, 165, 160)
-
 
 @dataclass
 class ResultMeshes:
@@ -56,8 +53,3 @@ def load_result_meshes(folder: str | Path) -> ResultMeshes:
         info.get("samples", []),
         str(info.get("scene", folder.name)),
     )
-
-
-def rgb(c) -> tuple[int, int, int]:
-    """A colour of floats 0-1 as 8-bit RGB."""
-    return tuple(int(round(255 * x)) for x in c)

@@ -104,6 +104,16 @@ def draw_meshes(
     ax.axis("off")
 
 
+#: 8-bit RGB the viewer, the exports and the saved meshes share
+OBJECT_RGB = (240, 115, 25)
+OBSTACLE_RGB = (165, 165, 160)
+
+
+def rgb(c) -> tuple[int, int, int]:
+    """A colour of floats 0-1 as 8-bit RGB."""
+    return tuple(int(round(255 * x)) for x in c)
+
+
 def distinct_colors(count: int) -> list[tuple[float, float, float]]:
     """``count`` easily told apart RGB colours (matplotlib's tab10, then tab20)."""
     cmap = plt.get_cmap("tab10" if count <= 10 else "tab20")
