@@ -2,12 +2,14 @@
 and the output folder they are written to::
 
     DIR/result.npz     per sample (K first): body_pose, global_orient, transl,
-                       right_hand_pose, vertices, hand_vertices, grasp_orient, grasp_transl,
-                       alpha, pose_latent, grasp_latent, loss_<term>, loss_total; faces,
+                       right_hand_pose, vertices, joints, hand_vertices, grasp_orient,
+                       grasp_transl, alpha, pose_latent, grasp_latent, loss_<term>,
+                       loss_total (orientations axis-angle, radians); faces,
                        hand_faces, object_vertices, object_faces, obstacle_vertices,
                        obstacle_faces (all obstacles as one mesh, when there are any)
-    DIR/result.json    feasibility, per-sample losses and metrics, the aggregate metrics,
-                       timings, seed, configuration, versions
+    DIR/result.json    schema version, conventions (units, up axis, frame, backend, body
+                       shape), feasibility, per-sample losses and metrics, the aggregate
+                       metrics, timings, seed, configuration, joint names, versions
     DIR/sample_NN.ply  each human (NN = rank, 00 is the best)
     DIR/object.ply, DIR/scene.ply   the object; object and obstacles together
     DIR/preview.png    the best samples in the scene
@@ -37,6 +39,7 @@ ARRAY_KEYS = (
     "transl",
     "right_hand_pose",
     "vertices",
+    "joints",
     "hand_vertices",
     "grasp_orient",
     "grasp_transl",
@@ -44,6 +47,10 @@ ARRAY_KEYS = (
     "pose_latent",
     "grasp_latent",
 )
+
+
+#: result.json's layout; 2: orientations axis-angle, joints, conventions
+SCHEMA_VERSION = 2
 
 
 class ResultError(FlexgraspError, ValueError):
@@ -96,7 +103,19 @@ class Result:
                     "mesh": f"sample_{k:02d}.ply",
                 }
             )
+        config = self.info.get("config", {})
+        models = config.get("models", {})
         return {
+            "schema_version": SCHEMA_VERSION,
+            "conventions": {
+                "units": "metres; angles in radians, every orientation axis-angle",
+                "up": "+z (the floor is z = 0)",
+                "frame": "the scene file's world frame",
+                "backend": models.get("backend"),
+                "body_shape": {"phenotype": models.get("phenotype")}
+                if models.get("backend") == "anny"
+                else {"gender": models.get("smplx_gender")},
+            },
             "scene": self.scene.name,
             "scene_file": self.scene.source,
             "object": self.scene.object_name,

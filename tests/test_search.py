@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 import flexgrasp
 from flexgrasp.config import Config
 from flexgrasp.metrics import METRIC_KEYS
+from flexgrasp.models import load_body_model
 from flexgrasp.posture import POSTURE_METRIC_KEYS
 from flexgrasp.scene import DEMO_SCENE, SceneError, load_scene, scene_from_dict
 from flexgrasp.search import Models, grasp
@@ -143,6 +144,23 @@ def test_result_folder_is_complete_and_loadable(demo_result, tmp_path):
     )
     assert info["seed"] == 0 and info["config"]["search"]["latents"] == 24
     assert "torch" in info["versions"] and info["timings"]["total_s"] > 0
+    assert info["schema_version"] == 2 and info["conventions"]["backend"] == "anny"
+    conventions = info["conventions"]
+    assert conventions["up"].startswith("+z") and "phenotype" in conventions["body_shape"]
+    assert {"reach_s", "contact_s"} <= set(info["timings"])
+    # the parameters re-pose the saved humans: orientations axis-angle, as the body takes them
+    body = load_body_model(Config().models)
+    with torch.no_grad():
+        out = body(
+            torch.as_tensor(data["body_pose"]),
+            global_orient=torch.as_tensor(data["global_orient"]),
+            right_hand_pose=torch.as_tensor(data["right_hand_pose"]),
+            transl=torch.as_tensor(data["transl"]),
+        )
+    assert data["global_orient"].shape == (4, 3) and data["grasp_orient"].shape == (4, 3)
+    assert np.abs(out.vertices.numpy() - data["vertices"]).max() < 1e-4
+    assert np.abs(out.joints.numpy() - data["joints"]).max() < 1e-4
+    assert len(info["joint_names"]) == data["joints"].shape[1]
     # the humans stand on the floor exactly: the final snap uses every vertex
     assert np.abs(data["vertices"][:, :, 2].min(1)).max() < 1e-5
     assert info["metrics"]["ground_cm"] < 1e-3

@@ -172,6 +172,8 @@ class BodyModel(MeshModel):
     """A differentiable full body with a fixed shape: pose -> vertices (B, V, 3).
     ``limits`` covers the body joints (the pose prior's domain)."""
 
+    #: names of every joint of ``ModelOutput.joints``, in its order
+    joint_names: list[str]
     #: names of the body joints driven by ``body_pose`` (the pose prior's domain)
     body_joint_names: list[str]
     #: names of the right-hand finger joints driven by ``right_hand_pose``

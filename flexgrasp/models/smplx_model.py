@@ -198,6 +198,7 @@ class SmplxBody(BodyModel):
         self._right_hand_ids = load_mano_smplx_ids(ids_file)
         if self._right_hand_ids.max() >= self.smplx.v_template.shape[0]:
             raise ModelFileError(f"{ids_file}: vertex ids exceed the SMPL-X vertex count")
+        self.joint_names = list(JOINT_NAMES[:55])
         self.body_joint_names = list(JOINT_NAMES[1:22])
         self.hand_joint_names = list(JOINT_NAMES[40:55])
         self.right_arm_joint_names = [

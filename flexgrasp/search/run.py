@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import roma
 import torch
 
 from flexgrasp.config import Config, SearchConfig
@@ -129,14 +130,16 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
         row.update(pose_row)
         row["feasible"] = bool(row["hand_match_mm"] <= s.max_hand_residual_mm)
     agg.update(aggregate_posture(posture))
+    # every orientation axis-angle (radians), as body_pose and right_hand_pose
     arrays = {
         "body_pose": ev.body_pose,
-        "global_orient": ev.global_orient,
+        "global_orient": roma.rotmat_to_rotvec(ev.global_orient),
         "transl": ev.transl,
         "right_hand_pose": ev.hand_pose,
         "vertices": ev.vertices,
         "hand_vertices": ev.grasp_vertices,
-        "grasp_orient": ev.grasp_orient,
+        "grasp_orient": roma.rotmat_to_rotvec(ev.grasp_orient),
+        "joints": ev.joints,
         "grasp_transl": ev.grasp_transl,
         "alpha": c.alpha,
         "pose_latent": c.pose_latent,
@@ -157,6 +160,7 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
     info = {
         **info,
         "iterations": outcome.iterations,
+        "joint_names": list(body.joint_names),
         "history": outcome.history[::step] + outcome.history[-1:],
     }
     return Result(
