@@ -302,9 +302,27 @@ def view(
 def export_cmd(
     folder: Path = typer.Argument(..., help="A result folder of flexgrasp grasp / demo."),
     format_: ExportFormat = typer.Option(ExportFormat.glb, "--format", help="File format."),
-    out: Path | None = typer.Option(None, "--out", help="Output file (default: in FOLDER)."),
+    out: Path | None = typer.Option(
+        None, "--out", help="Output file (default: in FOLDER); with --rigged, a folder."
+    ),
+    rigged: bool = typer.Option(
+        False,
+        "--rigged",
+        help="One rigged GLB per sample instead (skeleton, skin weights, the pose as joint "
+        "rotations): sample_NN_rigged.glb.",
+    ),
+    sample: list[int] | None = typer.Option(
+        None, "--sample", help="With --rigged: only these ranks (repeatable; default all)."
+    ),
 ) -> None:
-    """The scene, object and samples as one file for Blender and game engines."""
+    """The scene, object and samples as one file for Blender and game engines (y-up GLB and
+    OBJ, z-up PLY), or one rigged GLB per sample (--rigged)."""
+    if rigged:
+        from flexgrasp.viewer.rigged import export_rigged
+
+        for path in export_rigged(folder, sample or None, out):
+            console.print(f"wrote {path}")
+        return
     from flexgrasp.viewer import export_meshes
 
     console.print(f"wrote {export_meshes(folder, format_.value, out)}")

@@ -221,3 +221,104 @@ def test_click_ray_finds_the_nearest_surface():
     hit = _ray_hit([far, near], origin=(-5, 0.1, 0.2), direction=(1, 0, 0))
     assert np.allclose(hit, [-0.5, 0.1, 0.2])
     assert _ray_hit([near], origin=(-5, 3, 0), direction=(1, 0, 0)) is None
+
+
+@pytest.fixture(scope="module")
+def posed_result_dir(anny_body, tmp_path_factory):
+    """A result folder of two humans posed from parameters (a bent pose and the A-pose),
+    turned and moved on the floor, as ``grasp`` saves them."""
+    from flexgrasp.config import Config
+
+    gen = torch.Generator().manual_seed(0)
+    lo, hi = anny_body.limits.lower, anny_body.limits.upper
+    pose = torch.stack([lo + 0.3 * (hi - lo) * torch.rand(lo.shape, generator=gen), 0 * lo])
+    orient = torch.tensor([[0.0, 0.0, 0.7], [0.0, 0.0, -2.0]])
+    fingers = torch.zeros(2, len(anny_body.hand_joint_names), 3)
+    with torch.no_grad():
+        out = anny_body(pose, global_orient=orient, right_hand_pose=fingers)
+    lift = -out.vertices[..., 2].amin(1)
+    transl = torch.stack([torch.tensor([0.3, -0.5]), torch.tensor([-0.4, -0.7])])
+    transl = torch.cat([transl, lift[:, None]], 1)
+    arrays = {
+        "body_pose": pose.numpy(),
+        "global_orient": orient.numpy(),
+        "right_hand_pose": fingers.numpy(),
+        "transl": transl.numpy(),
+        "vertices": (out.vertices + transl[:, None]).numpy(),
+    }
+    scene = scene_from_dict({"object": {"box": [0.06, 0.06, 0.1], "position": [0, 0, 0.96]}})
+    result = Result(
+        scene=scene,
+        faces=anny_body.faces,
+        hand_faces=np.zeros((0, 3), np.int64),
+        arrays=arrays,
+        losses={"total": np.array([0.1, 0.2])},
+        sample_metrics=[{"feasible": True}, {"feasible": True}],
+        metrics={},
+        info={"config": Config().to_dict()},
+    )
+    out_dir = tmp_path_factory.mktemp("posed")
+    result.save(out_dir, preview=False)
+    return out_dir
+
+
+def test_rigged_gltf_skins_to_the_saved_humans(posed_result_dir, tmp_path):
+    import pygltflib
+
+    from flexgrasp.viewer.export import Z_UP_TO_Y_UP
+    from flexgrasp.viewer.rigged import export_rigged, skinned_vertices
+
+    paths = export_rigged(posed_result_dir, out_dir=tmp_path)
+    assert [p.name for p in paths] == ["sample_00_rigged.glb", "sample_01_rigged.glb"]
+    saved = np.load(posed_result_dir / "result.npz")["vertices"]
+    for k, path in enumerate(paths):
+        doc = pygltflib.GLTF2().load_binary(str(path))
+        assert len(doc.skins) == 1 and len(doc.skins[0].joints) == 104
+        assert doc.nodes[0].name == "flexgrasp_z_up" and doc.scenes[0].nodes == [0]
+        # at its stored pose the skinned mesh is the saved human (y-up), well within 1 mm
+        up = saved[k] @ Z_UP_TO_Y_UP[:3, :3].T
+        assert np.abs(skinned_vertices(path) - up).max() < 1e-3
+    with pytest.raises(Exception, match="no sample 5"):
+        export_rigged(posed_result_dir, [5], tmp_path)
+    from typer.testing import CliRunner
+
+    from flexgrasp.cli import app
+
+    args = ["export", str(posed_result_dir), "--rigged", "--sample", "1"]
+    args += ["--out", str(tmp_path / "c")]
+    run = CliRunner().invoke(app, args)
+    assert run.exit_code == 0 and (tmp_path / "c" / "sample_01_rigged.glb").is_file(), run.output
+
+
+@pytest.mark.skipif(BLENDER is None, reason="blender is not installed (make system-deps)")
+def test_blender_poses_the_rigged_human(posed_result_dir, tmp_path):
+    """Blender imports the rigged GLB as an armature of the body's 104 bones, the human on its
+    floor, and turning one bone moves the vertices it skins and only those."""
+    from flexgrasp.viewer.rigged import export_rigged
+
+    (path,) = export_rigged(posed_result_dir, [0], tmp_path)
+    script = Path(__file__).with_name("blender_rig.py")
+    run = subprocess.run(
+        [
+            BLENDER,
+            "-b",
+            "--factory-startup",
+            "--python",
+            str(script),
+            "--",
+            str(path),
+            "lowerarm01.L",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    lines = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert run.returncode == 0 and lines, run.stdout[-2000:] + run.stderr[-2000:]
+    found = json.loads(lines[-1][len("RESULT ") :])
+    saved = np.load(posed_result_dir / "result.npz")["vertices"][0]
+    assert found["bones"] == 104 and found["vertices"] == len(saved)
+    assert abs(found["min_z"] - saved[:, 2].min()) < 1e-3
+    assert abs(found["max_z"] - saved[:, 2].max()) < 1e-3
+    # the left forearm and hand move (by up to the forearm's length), the rest stays
+    assert 0.05 < found["moved_max"] < 0.5 and 0.02 < found["moved_share"] < 0.3

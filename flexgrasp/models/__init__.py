@@ -5,7 +5,14 @@ from __future__ import annotations
 from flexgrasp.config import ModelsConfig
 from flexgrasp.errors import ConfigError
 from flexgrasp.models.anny_model import AnnyBody, AnnyHand
-from flexgrasp.models.base import BodyModel, BodyVertexSets, HandModel, ModelOutput, SubsampledMesh
+from flexgrasp.models.base import (
+    BodyModel,
+    BodyVertexSets,
+    HandModel,
+    ModelOutput,
+    Rig,
+    SubsampledMesh,
+)
 from flexgrasp.models.joint_limits import JointLimits
 from flexgrasp.models.smplx_model import ManoHand, SmplxBody
 
@@ -38,6 +45,7 @@ __all__ = [
     "HandModel",
     "JointLimits",
     "ModelOutput",
+    "Rig",
     "SubsampledMesh",
     "load_body_model",
 ]

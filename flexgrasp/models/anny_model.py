@@ -25,6 +25,7 @@ from flexgrasp.models.base import (
     BodyVertexSets,
     HandModel,
     ModelOutput,
+    Rig,
     Skeleton,
 )
 from flexgrasp.models.joint_limits import JointLimits
@@ -383,6 +384,16 @@ class AnnyBody(BodyModel):
 
     def right_wrist_frame(self, output: ModelOutput):
         return output.joint_frames[:, self._wrist], output.joints[:, self._wrist]
+
+    def rig(self) -> Rig:
+        layer = self.layer
+        return Rig(
+            names=list(layer.bone_labels),
+            parents=list(layer.bone_parents),
+            bind=layer.rest_bone_poses.detach().cpu().double().numpy(),
+            skin_weights=layer.skin_weights.detach().cpu().double().numpy(),
+            rest_vertices=layer.rest_vertices.detach().cpu().double().numpy(),
+        )
 
     def make_hand_model(self) -> AnnyHand:
         if self._hand_model is None:

@@ -40,6 +40,23 @@ class ModelOutput:
 
 
 @dataclass
+class Rig:
+    """A body's skeleton and skin, for rigged exports: linear blend skinning, exactly as the
+    model poses its vertices (v = sum_j w_vj W_j B_j^-1 r_v, W_j a posed joint frame).
+
+    names: (J,) joint names, the order of ``ModelOutput.joints``; parents: (J,) parent index,
+    -1 for the root; bind: (J, 4, 4) rest frame B_j of each joint (model frame, metres);
+    skin_weights: (V, J), rows summing to one; rest_vertices: (V, 3) r_v.
+    """
+
+    names: list[str]
+    parents: list[int]
+    bind: np.ndarray
+    skin_weights: np.ndarray
+    rest_vertices: np.ndarray
+
+
+@dataclass
 class SubsampledMesh:
     """A coarse version of the body mesh for the connectivity loss.
 
@@ -232,6 +249,15 @@ class BodyModel(MeshModel):
         vertex_ids: optional (K,) subset of vertices to evaluate; the shape is baked once,
             so this costs kinematics plus skinning of K vertices only.
         """
+
+    def rig(self) -> Rig:
+        """The skeleton and skin (:class:`Rig`) whose blend skinning gives this model's
+        vertices from ``forward``'s ``joint_frames`` and ``joints``; a :class:`ConfigError`
+        for a model whose vertices are not pure blend skinning."""
+        raise ConfigError(
+            f"{type(self).__name__} has no rig for export: its vertices are not pure linear "
+            "blend skinning (SMPL-X adds pose corrective shapes); use the anny backend"
+        )
 
     @abstractmethod
     def right_wrist_frame(self, output: ModelOutput) -> tuple[torch.Tensor, torch.Tensor]:
