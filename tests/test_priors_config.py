@@ -38,6 +38,26 @@ def test_released_priors_load_for_smplx(tmp_path, monkeypatch):
     assert pose.shape == (2, body.num_body_joints, 3)
     assert pgp(pose).pitch.shape == (2,)
     assert grasp.hand.num_joints == len(body.hand_joint_names)
+    # a whole (tiny) search runs on SMPL-X + MANO, finishing steps included, and saves the
+    # parameters in smplx.create()'s own convention beside the interface's
+    from flexgrasp.scene import DEMO_SCENE
+    from flexgrasp.search import grasp as run_grasp
+
+    small = cfg.with_overrides(
+        [
+            "search.latents=6",
+            "search.iters=4",
+            "search.prune_iters=[]",
+            "search.keep=2",
+            "geometry.sdf_voxel_m=0.03",
+            "search.reach_steps=3",
+            "search.contact_steps=3",
+        ]
+    )
+    result = run_grasp(DEMO_SCENE, small)
+    assert len(result) == 2 and result.arrays["smplx_transl"].shape == (2, 3)
+    assert result.arrays["smplx_body_pose"].shape == (2, 63)
+    assert {"reach_s", "contact_s"} <= set(result.info["timings"])
 
 
 def test_missing_released_priors_are_named(tmp_path):

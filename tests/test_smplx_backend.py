@@ -103,3 +103,20 @@ def test_models_without_joint_limits_say_who_needs_them(smplx_body):
     raw = hand.mano(hand_pose=torch.zeros(1, 45), global_orient=torch.zeros(1, 3))
     assert torch.allclose(raw.joints[0, 0], wrist, atol=1e-6)
     assert torch.allclose(posed.vertices, raw.vertices - wrist, atol=1e-6)
+
+
+def test_native_parameters_feed_the_smplx_package(smplx_body):
+    """The saved parameters in ``smplx.create()``'s own convention give the same bodies: its
+    y-up output turned to z-up is this backend's output (world orientation and position
+    included)."""
+    gen = torch.Generator().manual_seed(2)
+    pose = 0.3 * torch.randn(2, 21, 3, generator=gen)
+    hand = 0.3 * torch.randn(2, 15, 3, generator=gen)
+    orient = torch.tensor([[0.1, -0.2, 1.3], [0.0, 0.4, -2.0]])
+    transl = torch.tensor([[0.5, -1.0, 0.9], [-2.0, 0.3, 0.7]])
+    ours = smplx_body(pose, orient, transl, hand).vertices
+    params = smplx_body.native_parameters(pose, orient, transl, hand)
+    assert {"betas", "global_orient", "body_pose", "right_hand_pose", "transl"} <= set(params)
+    ref = smplx_body.smplx(**params).vertices
+    fix = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    assert torch.allclose(ref @ fix.T, ours, atol=1e-4)

@@ -250,6 +250,18 @@ class BodyModel(MeshModel):
             so this costs kinematics plus skinning of K vertices only.
         """
 
+    def native_parameters(
+        self,
+        body_pose: torch.Tensor,
+        global_orient: torch.Tensor,
+        transl: torch.Tensor,
+        right_hand_pose: torch.Tensor,
+    ) -> dict[str, torch.Tensor]:
+        """The posed bodies (B, ...) as the model's own package takes them, where its
+        convention differs from this interface's (SMPL-X: ``smplx.create()``'s y-up frame);
+        empty where the interface's parameters are the model's own (anny)."""
+        return {}
+
     def rig(self) -> Rig:
         """The skeleton and skin (:class:`Rig`) whose blend skinning gives this model's
         vertices from ``forward``'s ``joint_frames`` and ``joints``; a :class:`ConfigError`

@@ -215,6 +215,7 @@ class SmplxBody(BodyModel):
         with torch.no_grad():
             shaped = self.smplx.v_template[None] + blend_shapes(b, self.smplx.shapedirs)
             joints = vertices2joints(self.smplx.J_regressor, shaped)
+        self.register_buffer("betas", b[0])
         self.register_buffer("v_shaped", shaped[0])
         self.register_buffer("j_rest", joints[0])
         n_v = shaped.shape[1]
@@ -264,6 +265,29 @@ class SmplxBody(BodyModel):
 
     def right_wrist_frame(self, output: ModelOutput):
         return output.joint_frames[:, _RIGHT_WRIST], output.joints[:, _RIGHT_WRIST]
+
+    def native_parameters(self, body_pose, global_orient, transl, right_hand_pose):
+        """``smplx.create(path, model_type="smplx", use_pca=False, flat_hand_mean=True)``'s
+        arguments for these bodies: its output, in SMPL-X's y-up frame, turned by
+        (x, y, z) -> (x, -z, y) is this model's z-up output. SMPL-X rotates about the pelvis
+        and adds ``transl``: R_smplx = F^T R F, transl_smplx = F^T t - pelvis (F the y-up ->
+        z-up rotation, pelvis the shaped rest joint)."""
+        b = body_pose.shape[0]
+        F = self.axis_fix.to(body_pose)
+        R = F.T @ as_rotmat(global_orient, 2).to(body_pose) @ F
+        return {
+            "betas": self.betas.to(body_pose).expand(b, -1),
+            "global_orient": roma.rotmat_to_rotvec(R),
+            "body_pose": roma.rotmat_to_rotvec(as_rotmat(body_pose, 3)).reshape(b, 63),
+            "right_hand_pose": roma.rotmat_to_rotvec(as_rotmat(right_hand_pose, 3)).reshape(b, 45),
+            "transl": transl @ F - self.j_rest[_PELVIS].to(body_pose),
+            # what this backend holds still, so that any batch size feeds smplx as it is
+            "left_hand_pose": body_pose.new_zeros(b, 45),
+            "jaw_pose": body_pose.new_zeros(b, 3),
+            "leye_pose": body_pose.new_zeros(b, 3),
+            "reye_pose": body_pose.new_zeros(b, 3),
+            "expression": body_pose.new_zeros(b, self.smplx.num_expression_coeffs),
+        }
 
     def make_hand_model(self) -> ManoHand:
         if self._hand is None:

@@ -145,6 +145,8 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
         "pose_latent": c.pose_latent,
         "grasp_latent": c.grasp_latent,
     }
+    native = body.native_parameters(ev.body_pose, ev.global_orient, ev.transl, ev.hand_pose)
+    arrays.update({f"{cfg.models.backend}_{k}": v for k, v in native.items()})
     arrays = {k: v.detach().cpu().numpy()[finite].astype(np.float32) for k, v in arrays.items()}
     losses = {k: ev.terms[k].cpu().numpy()[finite] for k in LOSS_TERMS}
     losses["total"] = ev.total.cpu().numpy()[finite]
