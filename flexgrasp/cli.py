@@ -25,7 +25,7 @@ from rich.console import Console
 
 from flexgrasp.config import Ablation, Config, Preset, SearchMethod
 from flexgrasp.data import DEMO_SCENE, GRASP_PRIOR_FILE
-from flexgrasp.errors import FlexgraspError
+from flexgrasp.errors import ConfigError, FlexgraspError
 from flexgrasp.version import __version__
 
 app = typer.Typer(
@@ -113,6 +113,7 @@ class SearchOptions:
     device: Device | None = None
     config: Path | None = None
     set_: list[str] = field(default_factory=list)
+    body: str | None = None
 
     def to_config(self) -> Config:
         """The configuration file (or the defaults), the preset, the ``--set`` overrides,
@@ -133,8 +134,33 @@ class SearchOptions:
         for key, value in named.items():
             if value is not None:
                 cfg.set(key, value.value if isinstance(value, StrEnum) else value, "option")
+        for key, value in parse_body_option(self.body).items():
+            cfg.set(f"body.{key}", value, "--body")
         cfg.check()
         return cfg
+
+
+#: --body's short names for the body section's keys
+_BODY_KEYS = {"age": "age_years", "height": "height_m", "weight": "weight_kg", "gender": "gender"}
+
+
+def parse_body_option(text: str | None) -> dict[str, str]:
+    """``age=6,height=1.15`` -> {"age_years": "6", "height_m": "1.15"} (values checked when
+    set); the body section's own key names work too."""
+    if not text:
+        return {}
+    out = {}
+    for item in text.split(","):
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        name = _BODY_KEYS.get(key, key)
+        if not sep or name not in _BODY_KEYS.values():
+            raise ConfigError(
+                f"--body takes key=value pairs of {', '.join(_BODY_KEYS)} (years, metres, kg, "
+                f"0 male - 1 female), e.g. --body age=35,height=1.95; got '{item.strip()}'"
+            )
+        out[name] = value.strip()
+    return out
 
 
 _SEARCH_OPTIONS = {
@@ -150,6 +176,12 @@ _SEARCH_OPTIONS = {
     "device": typer.Option(None, "--device", help="cpu (default) or cuda."),
     "config": typer.Option(None, "--config", help="YAML configuration file."),
     "set_": typer.Option([], "--set", help="Override, e.g. --set search.w_gaze=0.1."),
+    "body": typer.Option(
+        None,
+        "--body",
+        help="Body shape in human units (anny): age=6,height=1.15,weight=20,gender=0.2 "
+        "(years, metres, kg, 0 male - 1 female); unset keys keep the mean adult's.",
+    ),
 }
 
 
@@ -181,13 +213,14 @@ def _run_grasp(scene_path: Path, out: Path, cfg: Config) -> int:
     """Run the search with a progress bar, write the output folder, print where to look."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from flexgrasp.scene import check_object, load_scene
+    from flexgrasp.scene import MAX_REACH_HEIGHT_M, check_object, load_scene
     from flexgrasp.search import Models, grasp
 
     s = cfg.search
     scene = load_scene(scene_path)
     models = None  # an object no hand can take is reported without loading any model
-    if check_object(scene) is None:
+    # a body of its own shape is checked against its own reach by grasp(), once built
+    if check_object(scene, None if cfg.body.is_set() else MAX_REACH_HEIGHT_M) is None:
         with console.status("loading the human models and priors (anny's first run: 1-2 min)"):
             models = Models.load(cfg)
     total = {"flex": s.iters, "ranking": s.ranking_draws, "cmaes": s.cmaes_generations}[s.method]

@@ -109,6 +109,20 @@ class ModelsConfig:
 
 
 @dataclass
+class BodyConfig:
+    """The body's shape in human units (anny only; each unset keeps ``models.phenotype``'s
+    slider): mapped to anny's phenotype by ``flexgrasp.models.body_shape``."""
+
+    age_years: float | None = None  # 1-90
+    height_m: float | None = None  # metres, within what anny makes at that age
+    weight_kg: float | None = None  # kilograms (anny's mesh volume x 980 kg/m^3)
+    gender: float | None = None  # 0 male - 1 female, a mix in between
+
+    def is_set(self) -> bool:
+        return any(v is not None for v in dataclasses.astuple(self))
+
+
+@dataclass
 class PriorsConfig:
     """Which priors to use: the embedded anny defaults (empty paths) or the released files.
 
@@ -268,6 +282,7 @@ class Gender(StrEnum):
 CHOICES["models.smplx_gender"] = Gender
 SECTIONS: dict[str, type] = {
     "models": ModelsConfig,
+    "body": BodyConfig,
     "priors": PriorsConfig,
     "geometry": GeometryConfig,
     "search": SearchConfig,
@@ -300,6 +315,10 @@ _COUNT, _ITER, _WEIGHT, _SCALE = Bounds(1, 1e5), Bounds(0, 1e5), Bounds(0, 1e9),
 BOUNDS: dict[str, Bounds] = {
     "models.phenotype": Bounds(0, 1),
     "models.subsample_vertices": Bounds(16, 1e5),
+    "body.age_years": Bounds(1, 90),
+    "body.height_m": Bounds(0.5, 2.5),
+    "body.weight_kg": Bounds(5, 250),
+    "body.gender": Bounds(0, 1),
     "geometry.obstacle_margin_m": Bounds(0, 0.1),
     "geometry.sdf_voxel_m": Bounds(0.0005, 0.2),
     "geometry.sdf_padding_m": Bounds(0, 2),
@@ -491,6 +510,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 @dataclass
 class Config:
     models: ModelsConfig = field(default_factory=ModelsConfig)
+    body: BodyConfig = field(default_factory=BodyConfig)
     priors: PriorsConfig = field(default_factory=PriorsConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     search: SearchConfig = field(default_factory=SearchConfig)
@@ -569,6 +589,11 @@ class Config:
         if s.keep > s.ranking_draws and s.method == SearchMethod.ranking:
             raise ConfigError(
                 f"search.keep ({s.keep}) cannot exceed search.ranking_draws ({s.ranking_draws})"
+            )
+        if self.body.is_set() and self.models.backend != "anny":
+            raise ConfigError(
+                "body (age, height, weight, gender) shapes the anny body; SMPL-X's shape is its "
+                f"betas (models.backend is '{self.models.backend}')"
             )
         dev = self.models.device
         if dev.startswith("cuda"):

@@ -112,9 +112,7 @@ class Result:
                 "up": "+z (the floor is z = 0)",
                 "frame": "the scene file's world frame",
                 "backend": models.get("backend"),
-                "body_shape": {"phenotype": models.get("phenotype")}
-                if models.get("backend") == "anny"
-                else {"gender": models.get("smplx_gender")},
+                "body_shape": self.info.get("body_shape") or {"phenotype": models.get("phenotype")},
             },
             "scene": self.scene.name,
             "scene_file": self.scene.source,

@@ -62,6 +62,9 @@ from flexgrasp.geometry.sampling import fibonacci_sphere
 MAX_GRIP_WIDTH_M = 0.16  # the object's smallest side must fit in the hand
 MAX_OBJECT_EXTENT_M = 0.80  # its largest side must be something one hand lifts
 MAX_REACH_HEIGHT_M = 2.20  # the object's lowest point must be at most this high
+#: the mean adult's flat-footed reach (m, shoulder height + arm at rest): other bodies reach
+#: MAX_REACH_HEIGHT_M scaled by their own flat-footed reach over this
+MEAN_ADULT_FLAT_REACH_M = 1.94
 #: the body stands within this of the object, horizontally (arm, shoulder and a lean)
 MAX_REACH_DISTANCE_M = 1.30
 #: every coordinate of a scene within this of the origin: float32 (the search's precision)
@@ -360,8 +363,11 @@ def _enclosed(obstacle_sd, center: np.ndarray, rays: int = 256, reach_m: float =
     return bool(hit.all())
 
 
-def check_object(scene: Scene) -> str | None:
-    """Why no human can grasp this object, whatever surrounds it (size, height), or None."""
+def check_object(
+    scene: Scene, reach_height_m: float | None = MAX_REACH_HEIGHT_M, who: str = "a standing adult"
+) -> str | None:
+    """Why no human can grasp this object, whatever surrounds it (size, height), or None.
+    reach_height_m: the highest lowest point ``who`` reaches (None: no height check)."""
     obj = scene.object_mesh
     extents = oriented_extents(obj.vertices)
     if extents[0] > MAX_GRIP_WIDTH_M or extents[-1] > MAX_OBJECT_EXTENT_M:
@@ -372,10 +378,10 @@ def check_object(scene: Scene) -> str | None:
     low, high = obj.bounds[:, 2]
     if high < 0.0:
         return f"the object is below the floor (top at z = {high:.2f} m)"
-    if low > MAX_REACH_HEIGHT_M:
+    if reach_height_m is not None and low > reach_height_m:
         return (
             f"the object is out of reach: its lowest point is {low:.2f} m above the floor "
-            f"(a standing adult reaches about {MAX_REACH_HEIGHT_M} m)"
+            f"({who} reaches about {reach_height_m:.2f} m)"
         )
     return None
 

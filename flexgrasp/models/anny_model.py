@@ -385,6 +385,17 @@ class AnnyBody(BodyModel):
     def right_wrist_frame(self, output: ModelOutput):
         return output.joint_frames[:, self._wrist], output.joints[:, self._wrist]
 
+    def shape_summary(self) -> dict:
+        from flexgrasp.models.body_shape import measure  # anny's own anthropometry
+
+        m = measure(self.phenotype)
+        return {
+            "phenotype": dict(self.phenotype),
+            "age_years": round(m.age_years, 2),
+            "height_m": round(m.height_m, 4),
+            "mass_kg": round(m.mass_kg, 2),
+        }
+
     def rig(self) -> Rig:
         layer = self.layer
         return Rig(

@@ -262,6 +262,11 @@ class BodyModel(MeshModel):
         empty where the interface's parameters are the model's own (anny)."""
         return {}
 
+    def shape_summary(self) -> dict:
+        """The body's shape, for results: the model's own parameters and, where the model
+        can say, its age (years), height (m) and mass (kg)."""
+        return {}
+
     def rig(self) -> Rig:
         """The skeleton and skin (:class:`Rig`) whose blend skinning gives this model's
         vertices from ``forward``'s ``joint_frames`` and ``joints``; a :class:`ConfigError`

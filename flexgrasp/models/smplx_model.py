@@ -266,6 +266,9 @@ class SmplxBody(BodyModel):
     def right_wrist_frame(self, output: ModelOutput):
         return output.joint_frames[:, _RIGHT_WRIST], output.joints[:, _RIGHT_WRIST]
 
+    def shape_summary(self) -> dict:
+        return {"betas": self.betas.tolist(), "gender": self.smplx.gender}
+
     def native_parameters(self, body_pose, global_orient, transl, right_hand_pose):
         """``smplx.create(path, model_type="smplx", use_pca=False, flat_hand_mean=True)``'s
         arguments for these bodies: its output, in SMPL-X's y-up frame, turned by

@@ -94,7 +94,7 @@ class Models:
     @classmethod
     def load(cls, cfg: Config) -> Models:
         """The models and priors the configuration names, on ``models.device``."""
-        body = load_body_model(cfg.models)
+        body = load_body_model(cfg.models, cfg.body)
         pose, ground, grasp_prior = load_priors(cfg, body)
         dev = cfg.models.device
         return cls(body, pose.to(dev), ground.to(dev), grasp_prior.to(dev))

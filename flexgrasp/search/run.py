@@ -20,6 +20,8 @@ from flexgrasp.metrics import instance_metrics
 from flexgrasp.posture import PostureModel, aggregate_posture, posture_measures
 from flexgrasp.result import Result
 from flexgrasp.scene import (
+    MAX_REACH_HEIGHT_M,
+    MEAN_ADULT_FLAT_REACH_M,
     Scene,
     check_object,
     check_surroundings,
@@ -68,10 +70,16 @@ def grasp(
         "config": cfg.to_dict(),
         "timings": {},
     }
-    reason = check_object(scene)
+    # a body of its own shape is checked against its own reach once it is built
+    shaped = cfg.body.is_set()
+    reason = check_object(scene, None if shaped else MAX_REACH_HEIGHT_M)
     if reason is not None:
         return _infeasible(scene, reason, info)
     models = models or Models.load(cfg)
+    if shaped:
+        reason = check_object(scene, *_reach_of(models.body))
+        if reason is not None:
+            return _infeasible(scene, reason, info)
     t0 = time.perf_counter()
     torch.manual_seed(s.seed)
     problem = GraspProblem(scene, models, cfg)
@@ -93,6 +101,16 @@ def grasp(
     info["timings"]["total_s"] = round(time.perf_counter() - t0, 3)
     result.metrics["seconds_per_instance"] = info["timings"]["total_s"]
     return result
+
+
+def _reach_of(body) -> tuple[float, str]:
+    """(the highest lowest point of an object this body reaches (m), who it is, in words)."""
+    flat = PostureModel.for_body(body).flat_reach_m
+    shape = body.shape_summary()
+    who = "this body"
+    if "height_m" in shape:
+        who = f"this body ({shape['height_m']:.2f} m tall, {shape['age_years']:.0f} years)"
+    return MAX_REACH_HEIGHT_M * flat / MEAN_ADULT_FLAT_REACH_M, who
 
 
 def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Result:
@@ -163,6 +181,7 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
         **info,
         "iterations": outcome.iterations,
         "joint_names": list(body.joint_names),
+        "body_shape": body.shape_summary(),
         "history": outcome.history[::step] + outcome.history[-1:],
     }
     return Result(

@@ -194,8 +194,9 @@ def export_rigged(
     bad = [k for k in samples if not 0 <= k < count]
     if bad:
         raise FlexgraspError(f"{folder} has samples 0-{count - 1}; no sample {bad[0]}")
-    cfg = Config.from_dict({"models": info.get("config", {}).get("models", {})}, str(js))
-    body = load_body_model(cfg.models)
+    saved = info.get("config", {})
+    cfg = Config.from_dict({k: saved[k] for k in ("models", "body") if k in saved}, str(js))
+    body = load_body_model(cfg.models, cfg.body)
     rig = body.rig()
     out_dir = Path(out_dir) if out_dir else folder
     out_dir.mkdir(parents=True, exist_ok=True)
