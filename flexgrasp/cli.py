@@ -215,14 +215,16 @@ def _run_grasp(scene_path: Path, out: Path, cfg: Config) -> int:
 
     from flexgrasp.scene import MAX_REACH_HEIGHT_M, check_object, load_scene
     from flexgrasp.search import Models, grasp
+    from flexgrasp.search.run import with_scene_body
 
     s = cfg.search
     scene = load_scene(scene_path)
     models = None  # an object no hand can take is reported without loading any model
     # a body of its own shape is checked against its own reach by grasp(), once built
-    if check_object(scene, None if cfg.body.is_set() else MAX_REACH_HEIGHT_M) is None:
+    shaped = cfg.body.is_set() or bool(scene.body)
+    if check_object(scene, None if shaped else MAX_REACH_HEIGHT_M) is None:
         with console.status("loading the human models and priors (anny's first run: 1-2 min)"):
-            models = Models.load(cfg)
+            models = Models.load(with_scene_body(cfg, scene))
     total = {"flex": s.iters, "ranking": s.ranking_draws, "cmaes": s.cmaes_generations}[s.method]
     columns = [
         TextColumn("[bold]{task.description}"),

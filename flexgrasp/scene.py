@@ -33,6 +33,7 @@ solved before any search (the search runs both).
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,10 +43,10 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from flexgrasp.config import read_yaml_file, short_repr
+from flexgrasp.config import BodyConfig, checked_value, read_yaml_file, short_repr
 from flexgrasp.data import DEMO_SCENE
 from flexgrasp.data.objects import GRAB_OBJECTS, load_object
-from flexgrasp.errors import FlexgraspError, MeshError
+from flexgrasp.errors import ConfigError, FlexgraspError, MeshError
 from flexgrasp.geometry.mesh_io import (
     MAX_EXTENT_M,
     MIN_EXTENT_M,
@@ -88,6 +89,9 @@ class Scene:
     name: str = "scene"
     source: str | None = None
     object_name: str = "object"
+    #: the body's shape the scene asks for, as the configuration's ``body`` section (keys
+    #: age_years, height_m, weight_kg, gender); the configuration's own values win
+    body: dict[str, float] = field(default_factory=dict)
 
     @property
     def object_center(self) -> np.ndarray:
@@ -103,7 +107,7 @@ class Scene:
 
 #: the keys of an object or obstacle entry, and of the file's top level
 ENTRY_KEYS = ("mesh", "grab", "box", "scene_node", "position", "rotation_deg", "rotation_matrix")
-TOP_KEYS = ("name", "units", "scene_file", "up", "object", "obstacles")
+TOP_KEYS = ("name", "units", "scene_file", "up", "object", "obstacles", "body")
 
 
 def _unknown_keys(given, known: tuple[str, ...], where: str) -> None:
@@ -313,8 +317,23 @@ def scene_from_dict(data: dict, base: Path | None = None, source: str = "<scene>
     name = data.get("name") or (Path(source).stem if source != "<scene>" else "scene")
     if not isinstance(name, (str, int, float)) or len(str(name)) > 200:
         raise SceneError(f"{source}: 'name' must be a short text, got {short_repr(name)}")
-    scene = Scene(obj, obstacles, name=str(name), source=source, object_name=object_name)
+    body = _body_entry(data.get("body"), source)
+    scene = Scene(obj, obstacles, name=str(name), source=source, object_name=object_name, body=body)
     return validate_scene(scene, where=source)
+
+
+def _body_entry(entry, source: str) -> dict[str, float]:
+    """A scene's ``body:`` mapping, each value checked as the configuration's ``body.*``."""
+    if entry is None:
+        return {}
+    if not isinstance(entry, dict):
+        raise SceneError(f"{source}: 'body' must be a mapping (age_years, height_m, ...)")
+    fields = [f.name for f in dataclasses.fields(BodyConfig)]
+    _unknown_keys(entry, tuple(fields), f"{source}: body")
+    try:
+        return {k: checked_value(f"body.{k}", v, f"{source}: body") for k, v in entry.items()}
+    except ConfigError as exc:
+        raise SceneError(str(exc)) from None
 
 
 def validate_scene(scene: Scene, where: str | None = None) -> Scene:

@@ -62,3 +62,18 @@ def test_a_child_is_told_the_high_shelf_is_out_of_reach():
     from flexgrasp.scene import check_object
 
     assert check_object(scene) is None
+
+
+def test_a_scene_may_ask_for_a_body_and_the_configuration_wins():
+    from flexgrasp.scene import SceneError, scene_from_dict
+    from flexgrasp.search.run import with_scene_body
+
+    base = {"object": {"grab": "mug", "position": [0, 0, 1.8]}}
+    scene = scene_from_dict({**base, "body": {"age_years": 6, "gender": 1}})
+    assert scene.body == {"age_years": 6, "gender": 1.0}
+    cfg = with_scene_body(Config().with_overrides(["body.gender=0"]), scene)
+    assert cfg.body.age_years == 6 and cfg.body.gender == 0  # the configuration's own value
+    with pytest.raises(SceneError, match="'age'.*did you mean 'age_years'"):
+        scene_from_dict({**base, "body": {"age": 6}})
+    with pytest.raises(SceneError, match="body.height_m"):
+        scene_from_dict({**base, "body": {"height_m": 7}})

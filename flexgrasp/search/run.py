@@ -62,6 +62,7 @@ def grasp(
     cfg = config or Config()
     cfg.check()
     scene = validate_scene(scene if isinstance(scene, Scene) else load_scene(scene))
+    cfg = with_scene_body(cfg, scene)
     s = cfg.search
     info = {
         "method": s.method,
@@ -101,6 +102,19 @@ def grasp(
     info["timings"]["total_s"] = round(time.perf_counter() - t0, 3)
     result.metrics["seconds_per_instance"] = info["timings"]["total_s"]
     return result
+
+
+def with_scene_body(cfg: Config, scene: Scene) -> Config:
+    """``cfg`` with the scene's ``body:`` values where the configuration sets none (a copy;
+    ``cfg`` itself when the scene asks for nothing)."""
+    todo = {k: v for k, v in scene.body.items() if getattr(cfg.body, k) is None}
+    if not todo:
+        return cfg
+    out = Config.from_dict(cfg.to_dict())
+    for key, value in todo.items():
+        out.set(f"body.{key}", value, scene.source or scene.name)
+    out.check()
+    return out
 
 
 def _reach_of(body) -> tuple[float, str]:
