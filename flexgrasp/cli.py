@@ -616,15 +616,21 @@ def eval_pose_prior_cmd(
     prior: Path | None = typer.Option(None, help="Pose prior file (default: shipped)."),
     pose_ground: Path | None = typer.Option(None, help="Pose-ground prior file."),
     corpus: Path | None = typer.Option(None, help="Corpus file (default: shipped)."),
+    body: str | None = typer.Option(
+        None, "--body", help="Measure at this body shape: age=6,height=1.15 (as grasp's)."
+    ),
 ) -> None:
     """Plausibility of pose-prior samples: limits, self-penetration, balance, families."""
     from flexgrasp.evaluate.pose_prior import evaluate_pose_prior
-    from flexgrasp.models.anny_model import AnnyBody
+    from flexgrasp.models import load_body_model
     from flexgrasp.priors.pose_ground import PoseGroundMLP
     from flexgrasp.priors.vposer import PoseVAE
 
+    cfg = Config()
+    for key, value in parse_body_option(body).items():
+        cfg.set(f"body.{key}", value, "--body")
     metrics = evaluate_pose_prior(
-        AnnyBody(),
+        load_body_model(cfg.models, cfg.body),
         out,
         prior=PoseVAE.from_file(prior) if prior else None,
         pgp=PoseGroundMLP.from_file(pose_ground) if pose_ground else None,
