@@ -114,6 +114,7 @@ class SearchOptions:
     config: Path | None = None
     set_: list[str] = field(default_factory=list)
     body: str | None = None
+    population: int | None = None
 
     def to_config(self) -> Config:
         """The configuration file (or the defaults), the preset, the ``--set`` overrides,
@@ -136,6 +137,8 @@ class SearchOptions:
                 cfg.set(key, value.value if isinstance(value, StrEnum) else value, "option")
         for key, value in parse_body_option(self.body).items():
             cfg.set(f"body.{key}", value, "--body")
+        if self.population is not None:
+            cfg.set("body.population", self.population, "--population")
         cfg.check()
         return cfg
 
@@ -182,6 +185,12 @@ _SEARCH_OPTIONS = {
         help="Body shape in human units (anny): age=6,height=1.15,weight=20,gender=0.2 "
         "(years, metres, kg, 0 male - 1 female); unset keys keep the mean adult's.",
     ),
+    "population": typer.Option(
+        None,
+        "--population",
+        help="Draw N body shapes (ages 5-80, anny's WHO-calibrated heights and weights) and "
+        "share the kept samples among them.",
+    ),
 }
 
 
@@ -223,8 +232,10 @@ def _run_grasp(scene_path: Path, out: Path, cfg: Config) -> int:
     # a body of its own shape is checked against its own reach by grasp(), once built
     shaped = cfg.body.is_set() or bool(scene.body)
     if check_object(scene, None if shaped else MAX_REACH_HEIGHT_M) is None:
-        with console.status("loading the human models and priors (anny's first run: 1-2 min)"):
-            models = Models.load(with_scene_body(cfg, scene))
+        run_cfg = with_scene_body(cfg, scene)
+        if not run_cfg.body.population:  # a population loads one body per shape, later
+            with console.status("loading the human models and priors (anny's first run: 1-2 min)"):
+                models = Models.load(run_cfg)
     total = {"flex": s.iters, "ranking": s.ranking_draws, "cmaes": s.cmaes_generations}[s.method]
     columns = [
         TextColumn("[bold]{task.description}"),

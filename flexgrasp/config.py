@@ -117,9 +117,14 @@ class BodyConfig:
     height_m: float | None = None  # metres, within what anny makes at that age
     weight_kg: float | None = None  # kilograms (anny's mesh volume x 980 kg/m^3)
     gender: float | None = None  # 0 male - 1 female, a mix in between
+    # > 0: draw this many body shapes (anny's WHO-calibrated distribution, ages 5-80) and
+    # share the kept samples and the latents among them (instead of the shape above)
+    population: int = 0
 
     def is_set(self) -> bool:
-        return any(v is not None for v in dataclasses.astuple(self))
+        """Whether a shape (age, height, weight or gender) is given."""
+        shape = (self.age_years, self.height_m, self.weight_kg, self.gender)
+        return any(v is not None for v in shape)
 
 
 @dataclass
@@ -319,6 +324,7 @@ BOUNDS: dict[str, Bounds] = {
     "body.height_m": Bounds(0.5, 2.5),
     "body.weight_kg": Bounds(5, 250),
     "body.gender": Bounds(0, 1),
+    "body.population": Bounds(0, 1000),
     "geometry.obstacle_margin_m": Bounds(0, 0.1),
     "geometry.sdf_voxel_m": Bounds(0.0005, 0.2),
     "geometry.sdf_padding_m": Bounds(0, 2),
@@ -590,7 +596,16 @@ class Config:
             raise ConfigError(
                 f"search.keep ({s.keep}) cannot exceed search.ranking_draws ({s.ranking_draws})"
             )
-        if self.body.is_set() and self.models.backend != "anny":
+        if self.body.population and self.body.is_set():
+            raise ConfigError(
+                "body.population draws the shapes; leave age, height, weight and gender unset"
+            )
+        if self.body.population > s.keep:
+            raise ConfigError(
+                f"body.population ({self.body.population}) cannot exceed search.keep "
+                f"({s.keep}): each shape keeps at least one sample"
+            )
+        if (self.body.is_set() or self.body.population) and self.models.backend != "anny":
             raise ConfigError(
                 "body (age, height, weight, gender) shapes the anny body; SMPL-X's shape is its "
                 f"betas (models.backend is '{self.models.backend}')"

@@ -103,6 +103,8 @@ class Result:
                     "mesh": f"sample_{k:02d}.ply",
                 }
             )
+            if "body_shapes" in self.info:  # a population: each sample its own body
+                samples[-1]["body_shape"] = self.info["body_shapes"][k]
         config = self.info.get("config", {})
         models = config.get("models", {})
         return {
@@ -112,7 +114,9 @@ class Result:
                 "up": "+z (the floor is z = 0)",
                 "frame": "the scene file's world frame",
                 "backend": models.get("backend"),
-                "body_shape": self.info.get("body_shape") or {"phenotype": models.get("phenotype")},
+                "body_shape": self.info.get("body_shape")
+                or ("per sample" if "body_shapes" in self.info else None)
+                or {"phenotype": models.get("phenotype")},
             },
             "scene": self.scene.name,
             "scene_file": self.scene.source,
@@ -204,8 +208,16 @@ class Result:
                 else 0
             )
             labels.append(f"#{j} loss {self.losses['total'][j]:.3f}, hands {hm:.1f} mm")
+        # a population shows every body in the overview: their heights differ
+        together = min(len(self), 16) if "body_shapes" in self.info else 5
         preview_image(
-            self.scene, self.vertices, self.faces, self.arrays["transl"][:, :2], labels, path
+            self.scene,
+            self.vertices,
+            self.faces,
+            self.arrays["transl"][:, :2],
+            labels,
+            path,
+            together=together,
         )
 
 

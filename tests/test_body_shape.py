@@ -77,3 +77,35 @@ def test_a_scene_may_ask_for_a_body_and_the_configuration_wins():
         scene_from_dict({**base, "body": {"age": 6}})
     with pytest.raises(SceneError, match="body.height_m"):
         scene_from_dict({**base, "body": {"height_m": 7}})
+
+
+def test_a_population_shares_the_kept_samples_among_drawn_bodies(tmp_path):
+    import json
+
+    import numpy as np
+
+    from flexgrasp.models.body_shape import sample_population
+    from flexgrasp.scene import DEMO_SCENE
+    from flexgrasp.search import grasp
+    from flexgrasp.viewer.export import Z_UP_TO_Y_UP
+    from flexgrasp.viewer.rigged import export_rigged, skinned_vertices
+
+    assert sample_population(3, seed=4) == sample_population(3, seed=4)  # seeded
+    tiny = ["search.latents=6", "search.iters=4", "search.prune_iters=[]", "search.keep=3"]
+    tiny += ["geometry.sdf_voxel_m=0.03", "search.reach_steps=2", "search.contact_steps=2"]
+    cfg = Config().with_overrides([*tiny, "body.population=3"])
+    result = grasp(DEMO_SCENE, cfg)
+    assert len(result) == 3 and [p["kept"] for p in result.info["population"]] == [1, 1, 1]
+    result.save(tmp_path, preview=False)
+    info = json.loads((tmp_path / "result.json").read_text())
+    heights = [s["body_shape"]["height_m"] for s in info["samples"]]
+    assert len(set(heights)) == 3 and info["conventions"]["body_shape"] == "per sample"
+    # each sample's rigged file is its own body
+    saved = np.load(tmp_path / "result.npz")["vertices"]
+    for k, path in enumerate(export_rigged(tmp_path, out_dir=tmp_path / "rig")):
+        up = saved[k] @ Z_UP_TO_Y_UP[:3, :3].T
+        assert np.abs(skinned_vertices(path) - up).max() < 1e-3
+    with pytest.raises(ConfigError, match="cannot exceed search.keep"):
+        Config().with_overrides([*tiny, "body.population=4"]).check()
+    with pytest.raises(ConfigError, match="leave age"):
+        Config().with_overrides([*tiny, "body.population=2", "body.age_years=6"]).check()

@@ -123,7 +123,37 @@ def anny_phenotype(
     return p
 
 
+#: the ages (years) a population is drawn from, uniformly: people who stand and reach
+POPULATION_AGES = (5.0, 80.0)
+
+
+def sample_population(count: int, seed: int = 0) -> list[dict[str, float]]:
+    """``count`` anny phenotypes drawn from anny's own shape distribution
+    (``anny.shape_distribution.SimpleShapeDistribution``: height, weight, muscle and
+    proportions given the age from WHO-calibrated Beta distributions, per sex), with the age
+    uniform over :data:`POPULATION_AGES` years and the gender mix uniform over 0-1; seeded."""
+    from anny.shape_distribution import SimpleShapeDistribution
+
+    model, _ = _anny()
+    ages = torch.distributions.Uniform(
+        torch.tensor(POPULATION_AGES[0], dtype=model.dtype),
+        torch.tensor(POPULATION_AGES[1], dtype=model.dtype),
+    )
+    dist = SimpleShapeDistribution(model, morphological_age_distribution=ages)
+    state = torch.random.get_rng_state()
+    torch.manual_seed(seed)  # the distribution draws from the global generator
+    try:
+        _, drawn = dist.sample(count)
+    finally:
+        torch.random.set_rng_state(state)
+    # the sliders the distribution models; any other is drawn uniformly there: left out
+    keys = ("gender", "age", "muscle", "weight", "height", "proportions")
+    return [{k: float(min(max(float(drawn[k][i]), 0.0), 1.0)) for k in keys} for i in range(count)]
+
+
 __all__ = [
+    "POPULATION_AGES",
+    "sample_population",
     "BodyMeasures",
     "age_slider",
     "age_years",

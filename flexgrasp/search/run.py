@@ -8,6 +8,7 @@ full and measured with the paper's metrics -> :class:`Result`.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -15,8 +16,9 @@ import numpy as np
 import roma
 import torch
 
-from flexgrasp.config import Config, SearchConfig
-from flexgrasp.metrics import instance_metrics
+from flexgrasp.config import BodyConfig, Config, SearchConfig
+from flexgrasp.metrics import aggregate, instance_metrics, pairwise_diversity_cm
+from flexgrasp.models.body_shape import sample_population
 from flexgrasp.posture import PostureModel, aggregate_posture, posture_measures
 from flexgrasp.result import Result
 from flexgrasp.scene import (
@@ -63,6 +65,8 @@ def grasp(
     cfg.check()
     scene = validate_scene(scene if isinstance(scene, Scene) else load_scene(scene))
     cfg = with_scene_body(cfg, scene)
+    if cfg.body.population:
+        return _grasp_population(scene, cfg, progress)
     s = cfg.search
     info = {
         "method": s.method,
@@ -104,10 +108,95 @@ def grasp(
     return result
 
 
+def _grasp_population(scene: Scene, cfg: Config, progress: Progress | None) -> Result:
+    """``body.population`` shapes drawn (seeded by ``search.seed``), one search each: shape i
+    keeps its share of ``search.keep`` and searches its share of ``search.latents`` (at least
+    twice what it keeps), seed ``search.seed + i``; the results merged, best first. A shape
+    that cannot reach the object contributes none (``info["population"]`` says why)."""
+    n, s = cfg.body.population, cfg.search
+    t0 = time.perf_counter()
+    shapes = sample_population(n, s.seed)
+    results = []
+    for i, phenotype in enumerate(shapes):
+        sub = Config.from_dict(cfg.to_dict())
+        sub.body = BodyConfig()
+        sub.models.phenotype = phenotype
+        sub.search.keep = s.keep // n + (i < s.keep % n)
+        sub.search.latents = max(math.ceil(s.latents / n), 2 * sub.search.keep)
+        sub.search.ranking_draws = max(math.ceil(s.ranking_draws / n), sub.search.keep)
+        sub.search.seed = (s.seed + i) % 2**32
+        results.append(grasp(scene, sub, progress=progress))
+    merged = merge_results(results, scene)
+    merged.info.update(
+        method=s.method,
+        ablation=s.ablation,
+        seed=s.seed,
+        config=cfg.to_dict(),
+        population=[
+            {
+                "shape": r.info.get("body_shape") or {"phenotype": p},
+                "kept": len(r),
+                "reason": r.reason,
+            }
+            for r, p in zip(results, shapes, strict=True)
+        ],
+    )
+    merged.info["timings"]["total_s"] = round(time.perf_counter() - t0, 3)
+    merged.metrics["seconds_per_instance"] = merged.info["timings"]["total_s"]
+    return merged
+
+
+def merge_results(results: list[Result], scene: Scene) -> Result:
+    """One result of the samples of several (one scene, bodies of one topology), best first
+    by loss; metrics re-aggregated over all of them; ``info["body_shapes"]`` per sample."""
+    done = [r for r in results if len(r)]
+    if not done:
+        first = results[0]
+        return _infeasible(scene, first.reason or "no sample", {"timings": {}})
+    loss = np.concatenate([r.losses["total"] for r in done])
+    order = np.argsort(loss, kind="stable")
+    keys = set.intersection(*(set(r.arrays) for r in done))
+    arrays = {k: np.concatenate([r.arrays[k] for r in done])[order] for k in keys}
+    losses = {
+        k: np.concatenate([r.losses[k] for r in done])[order]
+        for k in set.intersection(*(set(r.losses) for r in done))
+    }
+    rows = [row for r in done for row in r.sample_metrics]
+    rows = [rows[i] for i in order]
+    shapes = [r.info.get("body_shape", {}) for r in done for _ in range(len(r))]
+    metrics = aggregate(rows)
+    metrics["div_samp_cm"] = pairwise_diversity_cm(arrays["vertices"])
+    metrics.update(aggregate_posture(rows))
+    metrics["samples"] = len(rows)
+    timings: dict[str, float] = {}
+    for r in results:
+        for k, v in r.info.get("timings", {}).items():
+            timings[k] = round(timings.get(k, 0.0) + v, 3)
+    feasible = any(r.feasible for r in done)
+    return Result(
+        scene=scene,
+        faces=done[0].faces,
+        hand_faces=done[0].hand_faces,
+        arrays=arrays,
+        losses=losses,
+        sample_metrics=rows,
+        metrics=metrics,
+        feasible=feasible,
+        reason=None if feasible else done[0].reason,
+        interrupted=any(r.interrupted for r in results),
+        info={
+            "timings": timings,
+            "joint_names": done[0].info.get("joint_names"),
+            "body_shapes": [shapes[i] for i in order],
+        },
+    )
+
+
 def with_scene_body(cfg: Config, scene: Scene) -> Config:
     """``cfg`` with the scene's ``body:`` values where the configuration sets none (a copy;
     ``cfg`` itself when the scene asks for nothing)."""
-    todo = {k: v for k, v in scene.body.items() if getattr(cfg.body, k) is None}
+    unset = {k: getattr(cfg.body, k) in (None, 0) for k in scene.body}  # population 0: unset
+    todo = {k: v for k, v in scene.body.items() if unset[k]}
     if not todo:
         return cfg
     out = Config.from_dict(cfg.to_dict())

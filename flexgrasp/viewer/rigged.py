@@ -196,13 +196,18 @@ def export_rigged(
         raise FlexgraspError(f"{folder} has samples 0-{count - 1}; no sample {bad[0]}")
     saved = info.get("config", {})
     cfg = Config.from_dict({k: saved[k] for k in ("models", "body") if k in saved}, str(js))
-    body = load_body_model(cfg.models, cfg.body)
-    rig = body.rig()
+    shapes = info.get("body_shapes")  # a population: each sample its own body
+    cfg.body.population = 0
+    body = None if shapes else load_body_model(cfg.models, cfg.body)
     out_dir = Path(out_dir) if out_dir else folder
     out_dir.mkdir(parents=True, exist_ok=True)
     colors = distinct_colors(max(count, 1))
     written = []
     for k in samples:
+        if shapes:
+            cfg.models.phenotype = shapes[k]["phenotype"]
+            body = load_body_model(cfg.models)
+        rig = body.rig()
         doc = rigged_gltf(
             rig,
             _posed_frames(body, arrays, k),
