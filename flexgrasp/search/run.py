@@ -195,7 +195,10 @@ def merge_results(results: list[Result], scene: Scene) -> Result:
 def with_scene_body(cfg: Config, scene: Scene) -> Config:
     """``cfg`` with the scene's ``body:`` values where the configuration sets none (a copy;
     ``cfg`` itself when the scene asks for nothing)."""
-    unset = {k: getattr(cfg.body, k) in (None, 0) for k in scene.body}  # population 0: unset
+    unset = {
+        k: getattr(cfg.body, k) == 0 if k == "population" else getattr(cfg.body, k) is None
+        for k in scene.body
+    }
     todo = {k: v for k, v in scene.body.items() if unset[k]}
     if not todo:
         return cfg
