@@ -95,7 +95,11 @@ class Result:
                 {
                     "rank": k,
                     "loss": float(self.losses["total"][k]),
-                    "losses": {t: float(v[k]) for t, v in self.losses.items() if t != "total"},
+                    "losses": {
+                        t: float(v[k])
+                        for t, v in self.losses.items()
+                        if t not in ("total", "search_total")
+                    },
                     "metrics": self.sample_metrics[k] if k < len(self.sample_metrics) else {},
                     "feasible": bool(self.sample_metrics[k].get("feasible", True))
                     if k < len(self.sample_metrics)

@@ -70,9 +70,10 @@ def test_reach_brings_the_body_hand_onto_the_grasp(searched):
     problem.contact_steps = 0
     steps = problem.reach_steps
     problem.reach_steps = 0
-    before, _ = finish(problem, cand, None)
+    before, _, _ = finish(problem, cand, None)
     problem.reach_steps = steps
-    after, timings = finish(problem, cand, None)
+    after, searched, timings = finish(problem, cand, None)
+    assert torch.equal(searched, before.total)  # what the search chose them by
     a, b = _apart_mm(before, problem.body), _apart_mm(after, problem.body)
     assert "reach_s" in timings
     # closer on the whole; no hand much further (the obstacles may hold one back)

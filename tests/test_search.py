@@ -59,8 +59,10 @@ def test_pruning_halves_down_to_keep(demo_result):
     survivors = [r["survivors"] for r in rows]
     assert survivors[:6] == [24] * 6 and survivors[6:12] == [12] * 6 and survivors[12:] == [6] * 12
     assert len(result) == 4
-    total = result.losses["total"]
-    assert np.all(np.diff(total) >= 0) and np.isfinite(total).all()  # best first
+    # best first by the search's loss (before the finishing steps, which polish, not choose)
+    total = result.losses["search_total"]
+    assert np.all(np.diff(total) >= 0) and np.isfinite(total).all()
+    assert np.isfinite(result.losses["total"]).all()
 
 
 def test_search_lowers_the_loss(demo_result):

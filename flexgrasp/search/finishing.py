@@ -146,14 +146,16 @@ def _close_body_fingers(problem: GraspProblem, ev: Evaluation) -> torch.Tensor:
 
 def finish(
     problem: GraspProblem, c: Candidates, refine_iters: int | None
-) -> tuple[Evaluation, dict[str, float]]:
+) -> tuple[Evaluation, torch.Tensor, dict[str, float]]:
     """The kept candidates ``c`` evaluated in full after the finishing steps the problem
-    allows (reach, then contact), and the seconds each took."""
+    allows (reach, then contact); their total loss (B,) on all vertices before those steps
+    (what the search chose them by, and what ranks them); the seconds each step took."""
     with torch.no_grad():
         ev = problem.evaluate(c, refine_iters=refine_iters, full=True)
+    searched = ev.total
     timings: dict[str, float] = {}
     if len(c) == 0:
-        return ev, timings
+        return ev, searched, timings
     done = Finish()
     if problem.reach_steps:
         t0 = time.perf_counter()
@@ -167,7 +169,7 @@ def finish(
         with torch.no_grad():
             ev = problem.evaluate(c, refine_iters=refine_iters, full=True, finish=done)
         timings["contact_s"] = round(time.perf_counter() - t0, 3)
-    return ev, timings
+    return ev, searched, timings
 
 
 __all__ = ["close_fingers", "finish", "reach_grasp"]

@@ -153,7 +153,7 @@ def merge_results(results: list[Result], scene: Scene) -> Result:
     if not done:
         first = results[0]
         return _infeasible(scene, first.reason or "no sample", {"timings": {}})
-    loss = np.concatenate([r.losses["total"] for r in done])
+    loss = np.concatenate([r.losses.get("search_total", r.losses["total"]) for r in done])
     order = np.argsort(loss, kind="stable")
     keys = set.intersection(*(set(r.arrays) for r in done))
     arrays = {k: np.concatenate([r.arrays[k] for r in done])[order] for k in keys}
@@ -224,16 +224,18 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
     floor), compute their losses on all vertices and the paper's metrics."""
     cfg, s = problem.cfg, problem.cfg.search
     c = outcome.candidates
-    ev, timings = finish(problem, c, s.grasp_refine_iters)
+    ev, searched, timings = finish(problem, c, s.grasp_refine_iters)
     info["timings"].update(timings)
     verts = ev.vertices.cpu().numpy()
     hand_verts = ev.grasp_vertices.cpu().numpy()
     body, vs = problem.body, problem.body.vertex_sets
     residual = np.linalg.norm(verts[:, vs.right_hand] - hand_verts[:, vs.hand_vertex_ids], axis=-1)
     hand_residual = residual.mean(1)
-    total = ev.total.cpu().numpy()
-    finite = np.isfinite(total) & np.isfinite(verts).all((1, 2))
-    # best first by the loss on all vertices (the search ranked them on its subsets)
+    total = searched.cpu().numpy()
+    finished = ev.total.cpu().numpy()
+    finite = np.isfinite(total) & np.isfinite(finished) & np.isfinite(verts).all((1, 2))
+    # best first by the search's loss on all vertices (the search ranked them on its subsets),
+    # before the finishing steps: they polish the chosen humans, they do not choose
     finite = np.flatnonzero(finite)[np.argsort(total[finite], kind="stable")]
     object_vertices = np.asarray(problem.scene.object_mesh.vertices)
     agg, rows = instance_metrics(
@@ -274,6 +276,7 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
     arrays = {k: v.detach().cpu().numpy()[finite].astype(np.float32) for k, v in arrays.items()}
     losses = {k: ev.terms[k].cpu().numpy()[finite] for k in LOSS_TERMS}
     losses["total"] = ev.total.cpu().numpy()[finite]
+    losses["search_total"] = total[finite]  # the ranking loss: ascending
     feasible = any(r["feasible"] for r in rows)
     reason = None
     if not rows:
