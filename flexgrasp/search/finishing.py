@@ -104,13 +104,19 @@ def close_fingers(
         ids = torch.nonzero((reach < _REACHABLE_M).any(0)).squeeze(1)
         if len(ids) == 0 or steps == 0:  # no hand near the object: nothing to close
             return fingers
-        near = object_sdf(start[:, ids]).abs() < s.contact_band_m
+        # each hand's own reachable vertices (the exact queries are the cost of this step)
+        reachable = reach[:, ids] < _REACHABLE_M  # (B, K)
+        near = object_sdf(start[:, ids][reachable]).abs() < s.contact_band_m
+        near = torch.zeros_like(reachable).masked_scatter(reachable, near)
     delta = torch.zeros(fingers.shape[:-1], device=fingers.device, requires_grad=True)
     opt = torch.optim.Adam([delta], lr=s.contact_lr)
     for _ in range(steps):
         rot = fingers @ roma.rotvec_to_rotmat(delta)
         verts = hand(rot, wrist_rot, wrist_pos, vertex_ids=ids).vertices
-        sd = object_sdf(verts)
+        # unreachable vertices stay 3 cm away: no gap, no depth
+        sd = verts.new_full(reachable.shape, _REACHABLE_M).masked_scatter(
+            reachable, object_sdf(verts[reachable])
+        )
         depth = penetration_depth_loss(sd) + penetration_depth_loss(obstacle_sd(verts))
         loss = _CONTACT_SCALE * (
             finger_gap_loss(sd, near, s.contact_gap_m) + s.w_contact_penetration * depth
