@@ -211,7 +211,9 @@ class Result:
                 if self.sample_metrics
                 else 0
             )
-            labels.append(f"#{j} loss {self.losses['total'][j]:.3f}, hands {hm:.1f} mm")
+            # the loss that ranks them (the search's, before the finishing steps)
+            rank_loss = self.losses.get("search_total", self.losses["total"])[j]
+            labels.append(f"#{j} loss {rank_loss:.3f}, hands {hm:.1f} mm")
         # a population shows every body in the overview: their heights differ
         together = min(len(self), 16) if "body_shapes" in self.info else 5
         preview_image(
