@@ -117,6 +117,20 @@ def test_saved_meshes_have_the_viewers_colours(result_dir):
 BLENDER = shutil.which("blender")
 
 
+def _blender(script: str, *args) -> dict:
+    """Run ``tests/<script>`` in headless Blender with ``args``; its ``RESULT {json}`` line."""
+    path = Path(__file__).with_name(script)
+    run = subprocess.run(
+        [BLENDER, "-b", "--factory-startup", "--python", str(path), "--", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    lines = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert run.returncode == 0 and lines, run.stdout[-2000:] + run.stderr[-2000:]
+    return json.loads(lines[-1][len("RESULT ") :])
+
+
 @pytest.mark.skipif(BLENDER is None, reason="blender is not installed (make system-deps)")
 @pytest.mark.parametrize("fmt", ["glb", "obj"])
 def test_blender_imports_the_export_upright(result_dir, tmp_path, fmt):
@@ -126,16 +140,7 @@ def test_blender_imports_the_export_upright(result_dir, tmp_path, fmt):
     from flexgrasp.viz.render import OBJECT_RGB
 
     path = export_meshes(result_dir, fmt, tmp_path / f"s.{fmt}")
-    script = Path(__file__).with_name("blender_import.py")
-    run = subprocess.run(
-        [BLENDER, "-b", "--factory-startup", "--python", str(script), "--", str(path)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    lines = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT ")]
-    assert run.returncode == 0 and lines, run.stdout[-2000:] + run.stderr[-2000:]
-    found = json.loads(lines[-1][len("RESULT ") :])
+    found = _blender("blender_import.py", path)
     samples = {k: v for k, v in found.items() if k.startswith("sample_")}
     assert len(samples) == 3
     for v in samples.values():
@@ -297,25 +302,7 @@ def test_blender_poses_the_rigged_human(posed_result_dir, tmp_path):
     from flexgrasp.viewer.rigged import export_rigged
 
     (path,) = export_rigged(posed_result_dir, [0], tmp_path)
-    script = Path(__file__).with_name("blender_rig.py")
-    run = subprocess.run(
-        [
-            BLENDER,
-            "-b",
-            "--factory-startup",
-            "--python",
-            str(script),
-            "--",
-            str(path),
-            "lowerarm01.L",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    lines = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT ")]
-    assert run.returncode == 0 and lines, run.stdout[-2000:] + run.stderr[-2000:]
-    found = json.loads(lines[-1][len("RESULT ") :])
+    found = _blender("blender_rig.py", path, "lowerarm01.L")
     saved = np.load(posed_result_dir / "result.npz")["vertices"][0]
     assert found["bones"] == 104 and found["vertices"] == len(saved)
     assert abs(found["min_z"] - saved[:, 2].min()) < 1e-3
