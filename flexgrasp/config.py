@@ -199,6 +199,11 @@ class SearchConfig:
     w_balance: float = 5.0
     w_flat_feet: float = 5.0
     w_effort: float = 0.0005
+    # the free wrist costs above a point this many of its arm's lengths (shoulder to elbow to
+    # wrist at rest) below its shoulder: 0.3 is 15 cm for the mean adult; 0.6 (a hand no
+    # higher than ~35 deg below the horizontal) lowered the demo's arms but leaned the bodies
+    # back and cost contact
+    free_arm_drop: float = 0.3
     wrist_weight: float = 3.0
     # finishing (not in the paper; flexgrasp/search/finishing.py, docs/method.md
     # "Finishing"): after the search, Adam steps on the kept humans' right-arm joints bring
@@ -353,6 +358,7 @@ BOUNDS: dict[str, Bounds] = {
     "search.w_balance": _WEIGHT,
     "search.w_flat_feet": _WEIGHT,
     "search.w_effort": _WEIGHT,
+    "search.free_arm_drop": Bounds(0, 1),
     "search.wrist_weight": _SCALE,
     "search.reach_steps": Bounds(0, 1e4),
     "search.reach_lr": Bounds(0, 1),

@@ -99,6 +99,23 @@ def test_balance_loss_is_the_distance_outside_the_support():
     )
 
 
+def test_balance_loss_follows_the_hull_between_staggered_feet():
+    from flexgrasp.posture import support_margin_m
+    from flexgrasp.search.losses import balance_loss
+
+    # two 25 x 10 cm feet, one 30 cm ahead of and 20 cm beside the other: the hull's long
+    # edges are oblique, where a polygon of supporting lines in 16 directions bulged 3-4 cm
+    rng = np.random.default_rng(0)
+    foot = rng.uniform([0, 0], [0.25, 0.1], (200, 2))
+    feet = np.concatenate([foot, foot + [0.3, 0.2]])
+    points = torch.as_tensor(np.c_[feet, np.zeros(len(feet))], dtype=torch.float32)
+    for xy in ([0.2, 0.25], [0.35, 0.05], [0.3, 0.15], [0.27, 0.18]):
+        com = np.array([*xy, 0.9])
+        margin = support_margin_m(points.double().numpy(), com)
+        loss = balance_loss(points[None], torch.tensor(com[None], dtype=torch.float32), 0.02, 0)
+        assert loss.item() == pytest.approx(max(-margin, 0.0), abs=2e-3)
+
+
 def test_free_arm_and_flat_feet_losses():
     from flexgrasp.search.losses import flat_feet_loss, free_arm_loss
 

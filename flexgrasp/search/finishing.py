@@ -48,6 +48,11 @@ from flexgrasp.search.problem import Candidates, Evaluation, Finish, GraspProble
 _REACHABLE_M = 0.03
 #: squared distances (m^2) scaled to the order of the finger prior's squared radians
 _CONTACT_SCALE = 1e4
+#: the exact distances to the object are taken every this many steps, and between them the
+#: surface's tangent plane at the closest point stands in: a finger moves ~0.1-0.3 mm a step,
+#: far below the curvature of household objects, and the exact queries (BVH distance and
+#: winding-number sign, ~55 ms for 16 hands) were 88 % of the step's time
+_REQUERY_EVERY = 5
 
 
 def reach_grasp(problem: GraspProblem, c: Candidates, ev: Evaluation) -> torch.Tensor:
@@ -110,12 +115,15 @@ def close_fingers(
         near = torch.zeros_like(reachable).masked_scatter(reachable, near)
     delta = torch.zeros(fingers.shape[:-1], device=fingers.device, requires_grad=True)
     opt = torch.optim.Adam([delta], lr=s.contact_lr)
-    for _ in range(steps):
+    for step in range(steps):
         rot = fingers @ roma.rotvec_to_rotmat(delta)
         verts = hand(rot, wrist_rot, wrist_pos, vertex_ids=ids).vertices
+        points = verts[reachable]
+        if step % _REQUERY_EVERY == 0:
+            at, sd_at, normal = _tangent_planes(object_sdf, points)
         # unreachable vertices stay 3 cm away: no gap, no depth
         sd = verts.new_full(reachable.shape, _REACHABLE_M).masked_scatter(
-            reachable, object_sdf(verts[reachable])
+            reachable, sd_at + ((points - at) * normal).sum(-1)
         )
         depth = penetration_depth_loss(sd) + penetration_depth_loss(obstacle_sd(verts))
         loss = _CONTACT_SCALE * (
@@ -128,6 +136,16 @@ def close_fingers(
         opt.step()
     with torch.no_grad():
         return fingers @ roma.rotvec_to_rotmat(delta)
+
+
+def _tangent_planes(
+    sdf: ExactSDF, points: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Where the distance field is linearised: the points (N, 3) themselves (detached), their
+    exact signed distances (N,) m and the field's unit gradients there (N, 3)."""
+    at = points.detach()
+    sd, grad = sdf.value_and_grad(at.cpu().numpy())
+    return at, torch.as_tensor(sd).to(at), torch.as_tensor(grad).to(at)
 
 
 def _close_body_fingers(problem: GraspProblem, ev: Evaluation) -> torch.Tensor:

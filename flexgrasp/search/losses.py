@@ -76,17 +76,24 @@ def balance_loss(
     com: torch.Tensor,
     band_m: float = 0.02,
     margin_m: float = 0.02,
-    directions: int = 16,
+    directions: int = 32,
 ) -> torch.Tensor:
     """How far (m) the centre of mass, on the floor, lies outside the support polygon of the
     points within ``band_m`` of the floor, shrunk by ``margin_m``: points (B, P, 3) with the
     floor at z = 0 (those that may touch it), com (B, 3) -> (B,); where none touches, the
     support is taken 1 m behind every direction (a large loss).
 
-    The polygon is its support function in ``directions`` horizontal directions (a polygon
-    with that many sides around the contacts, exact at the convex hull's extreme points):
-    vectorised over the batch, differentiable w.r.t. the centre of mass and the extreme
-    contacts; which points touch and which are extreme is decided without gradient."""
+    The polygon is found without gradient as the contacts furthest out in ``directions``
+    horizontal directions, in turn around the feet: consecutive extreme contacts are the
+    convex hull's corners and the segments between them its edges (or chords across it where
+    two corners fell between two directions: the polygon is then a little smaller than the
+    hull, never larger). The loss is the largest signed distance of the centre of mass beyond
+    an edge's line, differentiable w.r.t. the centre of mass and the corners.
+
+    Why edges, not the support function itself: a polygon of ``directions`` supporting lines
+    circumscribes the hull, and between two feet (edges 20-40 cm long, normals between two
+    sampled directions) it reaches 3-4 cm beyond the hull: a centre of mass 1.6 cm outside
+    the feet cost nothing at 16 directions."""
     angle = torch.arange(directions, device=points.device) * (2 * torch.pi / directions)
     u = torch.stack([torch.cos(angle), torch.sin(angle)], 1).to(points)  # (D, 2)
     with torch.no_grad():
@@ -94,10 +101,18 @@ def balance_loss(
         # (B, D, P): the arg-max runs along contiguous memory
         reach = (u @ points[..., :2].transpose(1, 2)).masked_fill_(~touching[:, None, :], -1e3)
         extreme = reach.argmax(2)  # (B, D) the contact furthest out in each direction
-    ext = torch.gather(points[..., :2], 1, extreme[..., None].expand(-1, -1, 2))  # (B, D, 2)
-    support = (ext * u).sum(-1)
-    support = torch.where(touching.any(1, keepdim=True), support, support.new_full((), -1.0))
-    return torch.relu(com[:, :2] @ u.T - support + margin_m).amax(1)
+    corner = torch.gather(points[..., :2], 1, extreme[..., None].expand(-1, -1, 2))  # (B, D, 2)
+    with torch.no_grad():
+        # counter-clockwise edges; a corner hit by two directions in a row has none, and the
+        # direction's own supporting line stands in (it passes through that corner)
+        edge = torch.roll(corner, -1, 1) - corner
+        length = edge.norm(dim=-1, keepdim=True)
+        normal = torch.where(
+            length > 1e-6, torch.stack([edge[..., 1], -edge[..., 0]], -1) / length, u
+        )
+    beyond = ((com[:, None, :2] - corner) * normal).sum(-1)  # (B, D) signed, + outside
+    beyond = torch.where(touching.any(1, keepdim=True), beyond, beyond.new_full((), 1.0))
+    return torch.relu(beyond.amax(1) + margin_m)
 
 
 def flat_feet_loss(

@@ -303,6 +303,10 @@ class GraspProblem:
         ]
         # tiptoes cost only where standing flat-footed reaches the object
         self.flat_feet_reach = float(self.scene.object_center[2]) <= posture.flat_reach_m
+        # the free arm's length at rest scales its drop to the body (a child's arm is shorter)
+        chain = rest_joints[[sk.joints[n] for n in ("shoulder.L", "elbow.L", "wrist.L")]]
+        arm_m = float(np.linalg.norm(np.diff(chain, axis=0), axis=1).sum())
+        self.free_arm_drop_m = self.cfg.search.free_arm_drop * arm_m
 
     # ---------------------------------------------------------------- candidates
     @property
@@ -351,7 +355,9 @@ class GraspProblem:
         torques = gravity_torques(centres, joints, self.effort_weights, self.effort_joints)
         return {
             "free_arm": free_arm_loss(
-                joints[:, sk.joints["wrist.L"]], joints[:, sk.joints["shoulder.L"]]
+                joints[:, sk.joints["wrist.L"]],
+                joints[:, sk.joints["shoulder.L"]],
+                self.free_arm_drop_m,
             ),
             # every vertex of the final bodies may touch; of the subset, the floor candidates
             "balance": balance_loss(verts if full else verts[:, self.floor_candidates], com),
