@@ -318,6 +318,89 @@ def demo(
     raise typer.Exit(_run_grasp(DEMO_SCENE, out, cfg))
 
 
+@app.command("batch")
+@with_search_options
+def batch_cmd(
+    inputs: list[str] | None = typer.Argument(
+        None, help="Scene files, folders of them, glob patterns or JSONL job files."
+    ),
+    out: Path = typer.Option(..., "--out", help="Output folder of the batch."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Workers (models loaded once each)."),
+    ray: str | None = typer.Option(
+        None,
+        "--ray",
+        help="local (start Ray here), auto (join a cluster started on this machine, else "
+        "local) or a cluster ADDRESS; default: in this process with --workers 1, local above.",
+    ),
+    cpus_per_worker: float = typer.Option(
+        1.0, "--cpus-per-worker", min=0.01, help="CPUs (Ray resources, torch threads) per worker."
+    ),
+    bench: Path | None = typer.Option(None, "--bench", help="Jobs from a benchmark folder."),
+    split: Split = typer.Option(Split.val, help="Its split (with --bench)."),
+    limit: int | None = typer.Option(None, min=1, help="Only the first N jobs."),
+    opts: SearchOptions | None = None,
+) -> None:
+    """Many scenes: one result folder (DIR/results/JOB) and one index row (DIR/index.jsonl)
+    per job, on this machine or a Ray cluster. A rerun skips the jobs already done and runs
+    the failed ones again. Exit status 1 when a job failed (its row holds the error), 3 when
+    interrupted."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from flexgrasp.batch import collect_jobs, run_batch
+
+    cfg = opts.to_config()
+    jobs = collect_jobs(list(inputs or []), bench, split.value, limit)
+    if ray is None and workers > 1:
+        ray = "local"
+    columns = [
+        TextColumn("[bold]batch"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[counts]}"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    ]
+    start = time.perf_counter()
+    with Progress(*columns, console=console) as bar:
+        task = bar.add_task("batch", total=len(jobs), counts="")
+
+        def progress(c: dict) -> None:
+            ran = c["done"] + c["failed"] + c["infeasible"]
+            rate = 60 * ran / max(time.perf_counter() - start, 1e-9)
+            bar.update(
+                task,
+                completed=c["skipped"] + ran,
+                counts=f"failed {c['failed']}, running {c['running']}, {rate:.1f} jobs/min",
+            )
+
+        try:
+            summary = run_batch(jobs, out, cfg, workers, ray, cpus_per_worker, progress)
+        except KeyboardInterrupt:
+            console.print(
+                f"[yellow]interrupted[/yellow]: the finished jobs are in {out}/index.jsonl; "
+                "the same command runs the rest"
+            )
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+    console.print(
+        f"{summary['jobs']} jobs: {summary['done']} done, {summary['infeasible']} infeasible, "
+        f"{summary['failed']} failed, {summary['skipped']} skipped (finished before) in "
+        f"{summary['seconds']:.0f} s ({summary['jobs_per_minute']:.1f} jobs/min); "
+        f"wrote {out}/index.jsonl and {out}/results/"
+    )
+    if summary["failed"]:
+        console.print(f"the failed jobs' errors are in their rows ({out}/index/JOB.json)")
+    print(json.dumps(summary))
+    raise typer.Exit(EXIT_INFEASIBLE if summary["failed"] else EXIT_OK)
+
+
 @app.command()
 def view(
     folder: Path = typer.Argument(..., help="A result folder of flexgrasp grasp / demo."),
@@ -571,12 +654,19 @@ def eval_bench_cmd(
         help="Folder of object meshes {name}.ply "
         "(real ReplicaGrasp; default: myosuite's GRAB meshes).",
     ),
+    workers: int = typer.Option(1, "--workers", min=1, help="Workers (as flexgrasp batch's)."),
+    ray: str | None = typer.Option(
+        None, "--ray", help="local, auto or a cluster ADDRESS (as flexgrasp batch's)."
+    ),
+    cpus_per_worker: float = typer.Option(
+        1.0, "--cpus-per-worker", min=0.01, help="CPUs (Ray resources, torch threads) per worker."
+    ),
     opts: SearchOptions | None = None,
 ) -> None:
     """A search method over the instances of a benchmark split: per-instance rows (JSON
     lines), the aggregate (metrics.json), tables in the paper's layout (table.md, table.csv),
     plots against object height and the sigma sensitivity. Resumable: instances already done
-    are skipped."""
+    are skipped. --workers N runs N instances at once (on Ray)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from flexgrasp.evaluate.benchmark import run_benchmark_eval, run_label
@@ -604,7 +694,18 @@ def eval_bench_cmd(
             bar.update(task, completed=done, total=total, last=last)
 
         try:
-            metrics = run_benchmark_eval(bench, out, cfg, split.value, limit, objects, progress)
+            metrics = run_benchmark_eval(
+                bench,
+                out,
+                cfg,
+                split.value,
+                limit,
+                objects,
+                progress,
+                workers=workers,
+                ray="local" if ray is None and workers > 1 else ray,
+                cpus_per_worker=cpus_per_worker,
+            )
         except KeyboardInterrupt:
             done = len(list((out / "rows").glob("*.json")))
             console.print(

@@ -13,14 +13,14 @@ import flexgrasp
 #: bottom to top; the names are the first component below ``flexgrasp``
 LAYERS = [
     ["errors", "version"],
-    ["config", "safe_files"],
+    ["config", "safe_files", "pool"],
     ["data", "geometry"],
     ["models"],
     ["priors", "scene", "metrics", "physics", "posture"],
     ["viz", "benchmark"],
     ["result"],
     ["search"],
-    ["evaluate", "train", "viewer"],
+    ["evaluate", "train", "viewer", "batch"],
     ["cli", "__init__"],
 ]
 ROOT = Path(flexgrasp.__file__).parent

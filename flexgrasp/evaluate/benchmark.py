@@ -18,6 +18,7 @@ in the means, those whose hands stayed apart are (their samples exist).
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -39,6 +40,7 @@ from flexgrasp.metrics import (
     object_to_human_sd,
 )
 from flexgrasp.models import load_body_model
+from flexgrasp.pool import WorkerPool
 from flexgrasp.posture import POSTURE_METRIC_KEYS, aggregate_posture
 from flexgrasp.search import Models, grasp
 from flexgrasp.viz.preview import scene_items
@@ -180,6 +182,34 @@ def _claim_run_folder(out: Path, cfg: Config, split: str, bench_dir: Path) -> No
     _write_atomic(path, json.dumps(mine, indent=1))
 
 
+class _EvalWorker:
+    """A worker's state for :func:`_eval_job`: the benchmark set, and the models and the
+    Div_all vertex subset once its first instance loads them."""
+
+    def __init__(self, bench_dir: str, objects_dir: str | None, cfg: dict) -> None:
+        self.bench = ReplicaGraspSet(bench_dir, objects_dir)
+        self.cfg = Config.from_dict(cfg)
+        self.models = None
+        self.div_ids = None
+
+    def load(self) -> None:
+        if self.models is None:
+            self.models = Models.load(self.cfg)
+            # the same subset in every worker: a fixed seed over the body's vertices
+            rng = np.random.default_rng(0)
+            n = self.models.body.num_vertices
+            self.div_ids = np.sort(rng.choice(n, DIV_VERTICES, replace=False))
+
+
+def _eval_job(state: _EvalWorker, key: str) -> dict:
+    """A worker's part of one instance: its row, Div_all subset and contact-sheet picks."""
+    state.load()
+    row, sub, picks = evaluate_instance(state.bench, key, state.cfg, state.models, state.div_ids)
+    if row["interrupted"]:  # a row of a cut search would be reused as if complete
+        raise KeyboardInterrupt
+    return {"row": row, "sub": sub, "picks": picks, "faces": state.models.body.faces}
+
+
 def run_benchmark_eval(
     bench_dir: str | Path,
     out: str | Path,
@@ -188,40 +218,63 @@ def run_benchmark_eval(
     limit: int | None = None,
     objects_dir: str | Path | None = None,
     progress: Callable[[int, int, dict | None], None] | None = None,
+    workers: int = 1,
+    ray: str | None = None,
+    cpus_per_worker: float = 1.0,
 ) -> dict:
     """Evaluate ``cfg``'s search method on a split; resumable. Returns the aggregate.
 
-    Each instance's row is written whole (a temporary file renamed into place) once its
-    search has finished; a rerun into ``out`` skips the rows there. Ctrl-C raises
-    ``KeyboardInterrupt`` without writing the row of the instance it cut."""
+    The instances run on ``workers`` workers (:class:`~flexgrasp.pool.WorkerPool`; ``ray``
+    None: in this process); only this process writes files. Each instance's row is written
+    whole (a temporary file renamed into place) once its search has finished; a rerun into
+    ``out`` skips the rows there. Ctrl-C raises ``KeyboardInterrupt`` without writing the
+    row of an instance it cut. An instance that fails is reported (BenchmarkError) after the
+    others have run."""
     bench = ReplicaGraspSet(bench_dir, objects_dir)
     keys = bench.keys(split)[: limit or None]
     out = Path(out)
     rows_dir = out / "rows"
     rows_dir.mkdir(parents=True, exist_ok=True)
     _claim_run_folder(out, cfg, split, Path(bench_dir))
-    models = None
-    rng = np.random.default_rng(0)
-    div_ids = None
-    for i, key in enumerate(keys):
-        path = rows_dir / f"{key}.json"
-        if path.is_file():
-            if progress:
-                progress(i + 1, len(keys), None)
-            continue
-        if models is None:
-            models = Models.load(cfg)
-            div_ids = np.sort(rng.choice(models.body.num_vertices, DIV_VERTICES, replace=False))
-        row, sub, picks = evaluate_instance(bench, key, cfg, models, div_ids)
-        if row["interrupted"]:  # a row of a cut search would be reused as if complete
-            raise KeyboardInterrupt
-        tmp = rows_dir / f".{key}.tmp.npz"
-        extra = {k: v.astype(np.float16) if v.ndim else v for k, v in (picks or {}).items()}
-        np.savez_compressed(tmp, vertices=sub, **extra)
-        os.replace(tmp, rows_dir / f"{key}.npz")
-        _write_atomic(path, json.dumps(row))
-        if progress:
-            progress(i + 1, len(keys), row)
+    todo = [k for k in keys if not (rows_dir / f"{k}.json").is_file()]
+    done = len(keys) - len(todo)
+    if progress:
+        progress(done, len(keys), None)
+    failed, faces = [], None
+    if todo:
+        pool = WorkerPool(
+            functools.partial(
+                _EvalWorker,
+                str(bench_dir),
+                None if objects_dir is None else str(objects_dir),
+                cfg.to_dict(),
+            ),
+            workers=workers,
+            ray=ray,
+            cpus=cpus_per_worker,
+            gpus=1.0 if ray is not None and cfg.models.device.startswith("cuda") else 0.0,
+        )
+        with pool:
+            for outcome in pool.map(_eval_job, [(k, k) for k in todo]):
+                if outcome.status != "done":
+                    failed.append(f"{outcome.job}: {outcome.error}")
+                    continue
+                key, value = outcome.job, outcome.value
+                faces = value["faces"]
+                tmp = rows_dir / f".{key}.tmp.npz"
+                picks = value["picks"] or {}
+                extra = {k: v.astype(np.float16) if v.ndim else v for k, v in picks.items()}
+                np.savez_compressed(tmp, vertices=value["sub"], **extra)
+                os.replace(tmp, rows_dir / f"{key}.npz")
+                _write_atomic(rows_dir / f"{key}.json", json.dumps(value["row"]))
+                done += 1
+                if progress:
+                    progress(done, len(keys), value["row"])
+    if failed:
+        raise BenchmarkError(
+            f"{len(failed)} instance(s) failed; the others' rows are in {rows_dir}, and the "
+            "same command runs the failed ones again. " + " | ".join(failed[:3])
+        )
     rows = [json.loads((rows_dir / f"{k}.json").read_text()) for k in keys]
     subsets = [np.load(rows_dir / f"{k}.npz")["vertices"].astype(np.float32) for k in keys]
     (out / "rows.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
@@ -241,10 +294,8 @@ def run_benchmark_eval(
     plot_posture(rows, out / "posture.png")
     plot_by_faces(bench, rows, out / "by_faces.png")
     if keys:
-        if models is None:
-            faces = load_body_model(cfg.models).faces
-        else:
-            faces = models.body.faces
+        if faces is None:  # every row was there: the body's faces without the priors
+            faces = load_body_model(cfg.models, cfg.body).faces
         instance_sheet(bench, keys, rows_dir, faces, out / "contact_sheet.png")
         instance_sheet(bench, keys, rows_dir, faces, out / "random_sheet.png", sample="random")
     return metrics
