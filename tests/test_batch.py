@@ -5,8 +5,8 @@ with kill -9 mid-batch leaves every job recorded exactly once."""
 
 import json
 import os
-import signal
 import shutil
+import signal
 
 import pytest
 from typer.testing import CliRunner
