@@ -161,3 +161,33 @@ def test_ray_batch_survives_a_killed_worker(tmp_path):
     assert all((out / r["result"] / "result.npz").is_file() for r in rows)
     assert len({r["pid"] for r in rows}) >= 2
     assert len(list((out / "results").iterdir())) == 4
+
+
+def test_ctrl_c_keeps_the_finished_rows_and_a_rerun_runs_the_rest(tmp_path):
+    scenes = _scenes(tmp_path / "scenes", ["a", "b"])
+    out = tmp_path / "out"
+    cfg = Config().with_overrides(SMALL)
+
+    def interrupt(counts):
+        if counts["row"] is not None:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_batch(collect_jobs([scenes]), out, cfg, progress=interrupt)
+    assert [r["job"] for r in _rows(out)] == ["a"]
+    again = run_batch(collect_jobs([scenes]), out, cfg)
+    assert (again["skipped"], again["done"]) == (1, 1)
+    assert [r["job"] for r in _rows(out)] == ["a", "b"]
+
+
+def test_jobs_from_a_benchmark_split(tmp_path):
+    from flexgrasp.benchmark.build import build_benchmark
+
+    bench = tmp_path / "bench"
+    build_benchmark(bench, seed=0, workers=1, objects=["mug"], receptacles=["table"])
+    jobs = collect_jobs([], bench=bench, split="val", limit=1)
+    assert len(jobs) == 1 and jobs[0].key and jobs[0].id == jobs[0].key
+    summary = run_batch(jobs, tmp_path / "out", Config().with_overrides(SMALL))
+    assert summary["done"] == 1
+    row = _rows(tmp_path / "out")[0]
+    assert row["bench"] == str(bench.resolve()) and row["samples"] == 2
