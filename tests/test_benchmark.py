@@ -228,6 +228,34 @@ def test_eval_is_resumable_and_writes_the_reports(small_set, tmp_path):
     assert "FLEX, paper" in table and f"{label} (this benchmark)" in table
 
 
+def test_eval_on_two_ray_workers_matches_the_rows_of_one_process(small_set, tmp_path):
+    pytest.importorskip("ray")
+    import ray
+
+    from flexgrasp.config import Config
+    from flexgrasp.evaluate.benchmark import run_benchmark_eval
+
+    out, _ = small_set
+    small = ["search.latents=12", "search.iters=6", "search.keep=3", "search.prune_iters=[3]"]
+    cfg = Config().with_overrides([*small, "geometry.sdf_voxel_m=0.02"])
+    one = run_benchmark_eval(out, tmp_path / "one", cfg, split="val", limit=3)
+    two = run_benchmark_eval(
+        out, tmp_path / "two", cfg, split="val", limit=3, workers=2, ray="local"
+    )
+    assert not ray.is_initialized()  # the local Ray is stopped again
+    rows = [
+        [json.loads(x) for x in (tmp_path / run / "rows.jsonl").read_text().splitlines()]
+        for run in ("one", "two")
+    ]
+    assert [r["key"] for r in rows[0]] == [r["key"] for r in rows[1]]  # every instance, once
+    assert two["instances"] == one["instances"] and (tmp_path / "two" / "table.md").is_file()
+    # a worker has 1 torch thread, this process 2: the sums differ in the last bits only
+    for a, b in zip(rows[0], rows[1], strict=True):
+        assert a["samples"] == b["samples"]
+        ma, mb = a.get("metrics", {}), b.get("metrics", {})
+        assert ma.get("ground_cm") == pytest.approx(mb.get("ground_cm"), abs=0.05)
+
+
 def test_cli_bench_build_and_eval_help(tmp_path):
     from typer.testing import CliRunner
 
