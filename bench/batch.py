@@ -38,13 +38,15 @@ from flexgrasp.batch import Job, run_batch
 from flexgrasp.config import Config
 from flexgrasp.data import DEMO_SCENE
 
+#: small settings: a job of ~10 s, so that starting Ray and loading the models in each worker
+#: (~5 s each, once) do not hide how the jobs themselves scale
 SMALL = [
-    "search.latents=32",
-    "search.iters=50",
-    "search.prune_iters=[10,20]",
-    "search.keep=4",
-    "search.grasp_refine_from_iter=40",
-    "search.lr_drop_iter=30",
+    "search.latents=64",
+    "search.iters=100",
+    "search.prune_iters=[25,50]",
+    "search.keep=8",
+    "search.grasp_refine_from_iter=85",
+    "search.lr_drop_iter=60",
     "geometry.sdf_voxel_m=0.015",
 ]
 #: way -> (workers, ray, CPUs per worker, kill a worker)
