@@ -200,10 +200,10 @@ class SearchConfig:
     w_flat_feet: float = 5.0
     w_effort: float = 0.0005
     # the free wrist costs above a point this many of its arm's lengths (shoulder to elbow to
-    # wrist at rest) below its shoulder: 0.3 is 15 cm for the mean adult; 0.6 (a hand no
-    # higher than ~35 deg below the horizontal) lowered the demo's arms but leaned the bodies
-    # back and cost contact
-    free_arm_drop: float = 0.3
+    # wrist at rest) below its shoulder: 0.45 is 22 cm for the mean adult (the hand no higher
+    # than ~27 deg below the horizontal). 0.3 (15 cm) left free arms held out sideways, which
+    # a blind rater rejected; 0.6 leaned the demo's bodies back and cost contact
+    free_arm_drop: float = 0.45
     wrist_weight: float = 3.0
     # finishing (not in the paper; flexgrasp/search/finishing.py, docs/method.md
     # "Finishing"): after the search, Adam steps on the kept humans' right-arm joints bring

@@ -166,7 +166,8 @@ class WorkerPool:
             ray.init(num_cpus=max(self.workers * self.cpus, 1), **quiet)
             return
         try:
-            ray.init(address=self.ray, **quiet)
+            # Ray Client (ray://) takes none of the local options
+            ray.init(address=self.ray, **({} if self.ray.startswith("ray://") else quiet))
         except ConnectionError as exc:
             if self.ray != RAY_AUTO:
                 self._started_ray = False

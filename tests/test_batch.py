@@ -191,3 +191,30 @@ def test_jobs_from_a_benchmark_split(tmp_path):
     assert summary["done"] == 1
     row = _rows(tmp_path / "out")[0]
     assert row["bench"] == str(bench.resolve()) and row["samples"] == 2
+
+
+def test_ray_address_joins_a_running_cluster(tmp_path):
+    pytest.importorskip("ray")
+    import socket
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import ray
+
+    ray_cli = Path(sys.executable).with_name("ray")
+    with socket.socket() as s:  # a free port for the head node
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    start = [str(ray_cli), "start", "--head", f"--port={port}", "--num-cpus=2"]
+    subprocess.run([*start, "--include-dashboard=false"], check=True, capture_output=True)
+    try:
+        scenes = _scenes(tmp_path / "scenes", ["a", "b"])
+        cfg = Config().with_overrides(SMALL)
+        summary = run_batch(
+            collect_jobs([scenes]), tmp_path / "out", cfg, workers=2, ray=f"127.0.0.1:{port}"
+        )
+        assert summary["done"] == 2 and [r["job"] for r in _rows(tmp_path / "out")] == ["a", "b"]
+        assert not ray.is_initialized()  # disconnected; the cluster itself is not ours to stop
+    finally:
+        subprocess.run([str(ray_cli), "stop", "--force"], capture_output=True)
