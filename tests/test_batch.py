@@ -193,11 +193,12 @@ def test_jobs_from_a_benchmark_split(tmp_path):
     assert row["bench"] == str(bench.resolve()) and row["samples"] == 2
 
 
-def test_ray_address_joins_a_running_cluster(tmp_path):
+def test_ray_address_joins_a_running_cluster(tmp_path, monkeypatch):
     pytest.importorskip("ray")
     import socket
     import subprocess
     import sys
+    import time
     from pathlib import Path
 
     import ray
@@ -206,9 +207,31 @@ def test_ray_address_joins_a_running_cluster(tmp_path):
     with socket.socket() as s:  # a free port for the head node
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    start = [str(ray_cli), "start", "--head", f"--port={port}", "--num-cpus=2"]
-    subprocess.run([*start, "--include-dashboard=false"], check=True, capture_output=True)
+    # --block keeps the cluster's processes in this one process group: the test stops them
+    # alone (`ray stop` would stop every Ray on the machine, a user's batch included)
+    # a throwaway cluster on localhost: no token (Ray's token would be shared through
+    # ~/.ray with any other cluster of this user)
+    monkeypatch.setenv("RAY_AUTH_MODE", "disabled")
+    head = subprocess.Popen(
+        [
+            str(ray_cli),
+            "start",
+            "--head",
+            f"--port={port}",
+            "--num-cpus=2",
+            "--block",
+            "--include-dashboard=false",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
+        for _ in range(120):  # the head listens within seconds
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.5)
         scenes = _scenes(tmp_path / "scenes", ["a", "b"])
         cfg = Config().with_overrides(SMALL)
         summary = run_batch(
@@ -217,4 +240,8 @@ def test_ray_address_joins_a_running_cluster(tmp_path):
         assert summary["done"] == 2 and [r["job"] for r in _rows(tmp_path / "out")] == ["a", "b"]
         assert not ray.is_initialized()  # disconnected; the cluster itself is not ours to stop
     finally:
-        subprocess.run([str(ray_cli), "stop", "--force"], capture_output=True)
+        os.killpg(head.pid, signal.SIGTERM)
+        try:
+            head.wait(30)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)
