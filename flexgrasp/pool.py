@@ -162,8 +162,11 @@ class WorkerPool:
 
     def _init_ray(self, ray) -> None:
         quiet = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+        # address="local": a Ray of our own, even where a cluster started here (or the file
+        # a stopped one left in /tmp/ray) would otherwise be joined
+        own = {"address": "local", "num_cpus": max(self.workers * self.cpus, 1), **quiet}
         if self.ray == RAY_LOCAL:
-            ray.init(num_cpus=max(self.workers * self.cpus, 1), **quiet)
+            ray.init(**own)
             return
         try:
             # Ray Client (ray://) takes none of the local options
@@ -175,7 +178,7 @@ class WorkerPool:
                     f"cannot reach the Ray cluster at {self.ray!r} ({exc}); start it there "
                     "with `ray start --head` and pass its address, or use --ray local"
                 ) from None
-            ray.init(num_cpus=max(self.workers * self.cpus, 1), **quiet)
+            ray.init(**own)
 
     def close(self) -> None:
         """Stop the actors, and the Ray this pool started."""

@@ -201,8 +201,6 @@ def test_ray_address_joins_a_running_cluster(tmp_path, monkeypatch):
     import time
     from pathlib import Path
 
-    import ray
-
     ray_cli = Path(sys.executable).with_name("ray")
     with socket.socket() as s:  # a free port for the head node
         s.bind(("127.0.0.1", 0))
@@ -233,12 +231,16 @@ def test_ray_address_joins_a_running_cluster(tmp_path, monkeypatch):
                     break
             time.sleep(0.5)
         scenes = _scenes(tmp_path / "scenes", ["a", "b"])
-        cfg = Config().with_overrides(SMALL)
-        summary = run_batch(
-            collect_jobs([scenes]), tmp_path / "out", cfg, workers=2, ray=f"127.0.0.1:{port}"
-        )
-        assert summary["done"] == 2 and [r["job"] for r in _rows(tmp_path / "out")] == ["a", "b"]
-        assert not ray.is_initialized()  # disconnected; the cluster itself is not ours to stop
+        # the same command as on one machine, in a process of its own (as a user runs it)
+        args = [str(Path(sys.executable).with_name("flexgrasp")), "batch", str(scenes)]
+        args += ["--out", str(tmp_path / "out"), "--workers", "2", "--ray", f"127.0.0.1:{port}"]
+        for kv in SMALL:
+            args += ["--set", kv]
+        done = subprocess.run(args, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+        assert json.loads(done.stdout.strip().splitlines()[-1])["done"] == 2
+        assert [r["job"] for r in _rows(tmp_path / "out")] == ["a", "b"]
+        assert {r["host"] for r in _rows(tmp_path / "out")}
     finally:
         os.killpg(head.pid, signal.SIGTERM)
         try:
