@@ -532,6 +532,15 @@ class Config:
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
+    def to_flat_dict(self) -> dict[str, Any]:
+        """``{"search.iters": 500, ...}``: one dotted key per setting (the phenotype dict is one
+        value), for comparing two configurations key by key."""
+        return {
+            f"{section}.{key}": value
+            for section, values in self.to_dict().items()
+            for key, value in values.items()
+        }
+
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "<dict>") -> Config:
         cfg = cls()

@@ -41,20 +41,10 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict) and k != "phenotype":
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def claim_folder(out: Path, cfg: Config) -> None:
     """``out/batch.json`` records the base configuration; a rerun with another is refused
     (its rows would describe two configurations), naming what differs."""
-    mine = _flat(cfg.to_dict())
+    mine = cfg.to_flat_dict()
     path = out / "batch.json"
     if path.is_file():
         theirs = json.loads(path.read_text()).get("config", {})

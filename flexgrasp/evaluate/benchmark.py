@@ -148,21 +148,11 @@ def evaluate_instance(bench, key: str, cfg: Config, models, div_ids: np.ndarray)
     return row, result.vertices[:, div_ids].astype(np.float16), picks
 
 
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict) and k != "phenotype":
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def _claim_run_folder(out: Path, cfg: Config, split: str, bench_dir: Path) -> None:
     """``out/run.json`` records the configuration, split and benchmark of the rows in
     ``out``; a rerun with any of them changed is refused (rows of two configurations would
     be aggregated under one label), naming what differs."""
-    mine = {"config": _flat(cfg.to_dict()), "split": split, "bench": str(Path(bench_dir))}
+    mine = {"config": cfg.to_flat_dict(), "split": split, "bench": str(Path(bench_dir))}
     path = out / "run.json"
     if path.is_file():
         theirs = json.loads(path.read_text())
