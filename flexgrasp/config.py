@@ -209,15 +209,17 @@ class SearchConfig:
     # "Finishing"): after the search, Adam steps on the kept humans' right-arm joints bring
     # the hand onto the grasp (0 steps: none), then steps on their finger joints bring the
     # hand vertices within contact_band_m of the object to contact_gap_m of its surface,
-    # pushing out any inside the object or the obstacles (0 steps: fingers as decoded)
+    # pushing out any inside the object or the obstacles and the object's vertices out of the
+    # hand (0 steps: fingers as decoded)
     reach_steps: int = 30
     reach_lr: float = 0.001  # radians per step (Adam): the hand moves ~0.5 mm a step
     contact_steps: int = 30
     contact_lr: float = 0.02  # radians per step (Adam)
-    contact_band_m: float = 0.01
-    contact_gap_m: float = 0.0015
+    contact_band_m: float = 0.025
+    contact_gap_m: float = 0.0
     w_contact_penetration: float = 30.0  # per squared depth, against 1 per squared gap
     w_contact_prior: float = 1.0  # per squared radian of finger change (1e-4 m^2 units)
+    w_contact_object_inside: float = 60.0  # per squared depth of object vertices in the hand
     hand_match_vertices: int = 256  # right-hand vertices matched in the search (0: all)
     # RefineNet passes in the last iterations and the result (None: the prior's own number,
     # anny 1, GrabNet 3)
@@ -368,6 +370,7 @@ BOUNDS: dict[str, Bounds] = {
     "search.contact_gap_m": Bounds(0, 0.01),
     "search.w_contact_penetration": _WEIGHT,
     "search.w_contact_prior": _WEIGHT,
+    "search.w_contact_object_inside": _WEIGHT,
     "search.hand_match_vertices": Bounds(0, 1e5),
     "search.grasp_refine_iters": Bounds(0, 20),
     "search.grasp_refine_from_iter": _ITER,

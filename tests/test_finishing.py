@@ -1,6 +1,8 @@
 """The finishing steps after the search: the right arm onto the grasp, the fingers onto the
 object; each switched off by its ablation, both by ``paper``."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -89,9 +91,9 @@ def test_reach_brings_the_body_hand_onto_the_grasp(searched):
     assert float(after.vertices[..., 2].amin(1).abs().max()) < 1e-5
 
 
-def test_contact_closes_grasp_fingers_onto_the_object(models):
-    """On the grasp prior's own hands around a mug (the body's hand on the grasp), closing the
-    fingers raises the paper's object contact and keeps the penetration small."""
+@pytest.fixture(scope="module")
+def mug_grasps(models):
+    """The grasp prior's own hands around a mug from 8 directions, and what closes them."""
     prior = models.grasp_prior
     hand = models.body.make_hand_model()
     mug = load_object("mug")
@@ -100,22 +102,50 @@ def test_contact_closes_grasp_fingers_onto_the_object(models):
     alpha = approach_frames(fibonacci_sphere(8), 2 * np.pi * torch.rand(8, generator=gen))
     with torch.no_grad():
         g = prior.decode(torch.zeros(8, prior.latent_dim), alpha, code)
-    sdf = ExactSDF([mug], margin_m=0.0)
+    return hand, mug, g, ExactSDF([mug], margin_m=0.0)
+
+
+def _far(p):  # no obstacles
+    return p.new_ones(p.shape[:-1])
+
+
+def _contact_penetration(hand, mug, g, fingers) -> np.ndarray:
+    """(8, 2) the paper's object contact and penetration (%) of each hand."""
+    with torch.no_grad():
+        verts = hand(fingers, g.global_orient, g.transl).vertices.numpy()
+    faces, ov = np.asarray(hand.faces), np.asarray(mug.vertices)
+    return np.array([object_contact_penetration(ov, v, faces) for v in verts])
+
+
+def test_contact_closes_grasp_fingers_onto_the_object(mug_grasps):
+    """On the grasp prior's own hands around a mug (the body's hand on the grasp), closing the
+    fingers raises the paper's object contact and keeps the penetration small."""
+    hand, mug, g, sdf = mug_grasps
     s = Config().search
-    far = lambda p: p.new_ones(p.shape[:-1])  # noqa: E731 no obstacles
-    closed = close_fingers(hand, g.hand_rotmat, g.global_orient, g.transl, sdf, far, s, 30)
+    closed = close_fingers(hand, g.hand_rotmat, g.global_orient, g.transl, sdf, _far, s, 30)
     with torch.no_grad():
         before = hand(g.hand_rotmat, g.global_orient, g.transl).vertices.numpy()
         after = hand(closed, g.global_orient, g.transl).vertices.numpy()
-    faces = np.asarray(hand.faces)
-    ov = np.asarray(mug.vertices)
-    cp0 = np.array([object_contact_penetration(ov, v, faces) for v in before])
-    cp1 = np.array([object_contact_penetration(ov, v, faces) for v in after])
+    cp0 = _contact_penetration(hand, mug, g, g.hand_rotmat)
+    cp1 = _contact_penetration(hand, mug, g, closed)
     assert cp1[:, 0].mean() > 1.3 * cp0[:, 0].mean(), (cp0, cp1)
     assert cp1[:, 1].mean() < cp0[:, 1].mean() + 1.0
     # the wrist stays; fingers within the band close onto the mug by up to a few centimetres
     change = np.linalg.norm(after - before, axis=-1)
-    assert change.max() < 0.04 and change.mean() < 0.01
+    assert change.max() < s.contact_band_m + 0.015 and change.mean() < 0.02
     # no steps, no change
-    same = close_fingers(hand, g.hand_rotmat, g.global_orient, g.transl, sdf, far, s, 0)
+    same = close_fingers(hand, g.hand_rotmat, g.global_orient, g.transl, sdf, _far, s, 0)
     assert torch.equal(same, g.hand_rotmat)
+
+
+def test_object_vertices_are_kept_out_of_the_hand(mug_grasps):
+    """The object-side term lowers the paper's object penetration (object vertices inside the
+    hand) against the same step without it, and keeps most of the contact."""
+    hand, mug, g, sdf = mug_grasps
+    s = Config().search
+    without = dataclasses.replace(s, w_contact_object_inside=0.0)
+    args = (hand, g.hand_rotmat, g.global_orient, g.transl, sdf, _far)
+    kept_out = _contact_penetration(hand, mug, g, close_fingers(*args, s, 30))
+    let_in = _contact_penetration(hand, mug, g, close_fingers(*args, without, 30))
+    assert kept_out[:, 1].mean() < 0.7 * let_in[:, 1].mean(), (kept_out, let_in)
+    assert kept_out[:, 0].mean() > 0.6 * let_in[:, 0].mean(), (kept_out, let_in)

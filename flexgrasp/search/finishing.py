@@ -16,9 +16,11 @@ the postures the priors chose as they were.
 2. **Contact** (``search.contact_steps``, ablation ``no_contact``): Adam steps on the finger
    joints of the body's hand, at the wrist the reach left: hand vertices that start within
    ``search.contact_band_m`` of the object are drawn to ``search.contact_gap_m`` of its surface
-   (just outside: triangles between vertices on the surface would cut into the object), any
-   inside the object or the obstacles pushed out (``search.w_contact_penetration``), the change
-   kept small (``search.w_contact_prior``) and within the joint limits. Distances to the object
+   (``search.contact_gap_m``), any inside the object or the obstacles pushed out
+   (``search.w_contact_penetration``), and the object's vertices kept out of the hand
+   (``search.w_contact_object_inside``: hand vertices on the surface still let the triangles
+   between them cut into it, at the object's edges and corners), the change kept small
+   (``search.w_contact_prior``) and within the joint limits. Distances to the object
    are exact (the bounding-volume hierarchy of :class:`ExactSDF`): the band is thinner than the
    search grid's voxels. The same fingers go to the grasp's hand at the grasp prior's wrist,
    so that the hand-matching residual keeps measuring how well the body reached the grasp.
@@ -29,15 +31,19 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+import numpy as np
 import roma
 import torch
+from scipy.spatial import cKDTree
 
 from flexgrasp.config import SearchConfig
+from flexgrasp.geometry.normals import vertex_normals
 from flexgrasp.geometry.sdf import ExactSDF
 from flexgrasp.models import HandModel
 from flexgrasp.search.losses import (
     finger_gap_loss,
     hand_match_loss,
+    object_in_hand_loss,
     obstacle_intersection_loss,
     penetration_depth_loss,
 )
@@ -53,6 +59,9 @@ _CONTACT_SCALE = 1e4
 #: far below the curvature of household objects, and the exact queries (BVH distance and
 #: winding-number sign, ~55 ms for 16 hands) were 88 % of the step's time
 _REQUERY_EVERY = 5
+#: object vertices within this distance (m) of a hand vertex are kept out of that hand: the
+#: fingers move less than this between two re-queries (5 steps of ~0.1-0.3 mm)
+_OBJECT_NEAR_M = 0.005
 
 
 def reach_grasp(problem: GraspProblem, c: Candidates, ev: Evaluation) -> torch.Tensor:
@@ -100,6 +109,7 @@ def close_fingers(
     """Finger rotations (B, Jh, 3, 3) after ``steps`` Adam steps from ``fingers`` (module
     docstring), the hand's wrist fixed at ``wrist_rot`` (B, 3, 3), ``wrist_pos`` (B, 3) m.
 
+    object_sdf: the object's own surface (its vertices are the ones kept out of the hand);
     obstacle_sd: points (..., 3) -> signed distance (...) m to the obstacles' own surface."""
     limits = hand.limits.to(fingers.device) if hand.limits is not None else None
     with torch.no_grad():
@@ -113,22 +123,40 @@ def close_fingers(
         reachable = reach[:, ids] < _REACHABLE_M  # (B, K)
         near = object_sdf(start[:, ids][reachable]).abs() < s.contact_band_m
         near = torch.zeros_like(reachable).masked_scatter(reachable, near)
+    keep_out = s.w_contact_object_inside > 0
+    object_points = torch.as_tensor(object_sdf.vertices).to(start)
+    faces = torch.as_tensor(np.asarray(hand.faces), device=start.device)
     delta = torch.zeros(fingers.shape[:-1], device=fingers.device, requires_grad=True)
     opt = torch.optim.Adam([delta], lr=s.contact_lr)
     for step in range(steps):
         rot = fingers @ roma.rotvec_to_rotmat(delta)
-        verts = hand(rot, wrist_rot, wrist_pos, vertex_ids=ids).vertices
+        if keep_out:  # the whole hand: its normals, and a palm the object may cut into
+            whole = hand(rot, wrist_rot, wrist_pos).vertices
+            verts = whole[:, ids]
+        else:
+            verts = hand(rot, wrist_rot, wrist_pos, vertex_ids=ids).vertices
         points = verts[reachable]
         if step % _REQUERY_EVERY == 0:
             at, sd_at, normal = _tangent_planes(object_sdf, points)
+            if keep_out:
+                owner, near_object, nearest = _nearest_hand_vertices(
+                    object_points, whole.detach(), _OBJECT_NEAR_M
+                )
         # unreachable vertices stay 3 cm away: no gap, no depth
         sd = verts.new_full(reachable.shape, _REACHABLE_M).masked_scatter(
             reachable, sd_at + ((points - at) * normal).sum(-1)
         )
         depth = penetration_depth_loss(sd) + penetration_depth_loss(obstacle_sd(verts))
-        loss = _CONTACT_SCALE * (
-            finger_gap_loss(sd, near, s.contact_gap_m) + s.w_contact_penetration * depth
-        ) + s.w_contact_prior * delta.square().sum((1, 2))
+        loss = finger_gap_loss(sd, near, s.contact_gap_m) + s.w_contact_penetration * depth
+        if keep_out:
+            loss = loss + s.w_contact_object_inside * object_in_hand_loss(
+                object_points[near_object],
+                whole[owner, nearest],
+                vertex_normals(whole, faces)[owner, nearest],
+                owner,
+                len(whole),
+            )
+        loss = _CONTACT_SCALE * loss + s.w_contact_prior * delta.square().sum((1, 2))
         if limits is not None:
             loss = loss + limits.penalty(roma.rotmat_to_rotvec(rot))
         opt.zero_grad(set_to_none=True)
@@ -136,6 +164,22 @@ def close_fingers(
         opt.step()
     with torch.no_grad():
         return fingers @ roma.rotvec_to_rotmat(delta)
+
+
+def _nearest_hand_vertices(
+    object_points: torch.Tensor, hands: torch.Tensor, within_m: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The object points (O, 3) within ``within_m`` of a vertex of each hand (B, H, 3), as
+    three (P,) index arrays: the hand, the object point, that hand's nearest vertex."""
+    owner, point, nearest = [], [], []
+    query = object_points.detach().cpu().numpy()
+    for b, hand in enumerate(hands.cpu().numpy()):
+        d, j = cKDTree(hand).query(query, distance_upper_bound=within_m)
+        found = np.flatnonzero(np.isfinite(d))
+        owner.append(np.full(len(found), b))
+        point.append(found)
+        nearest.append(j[found])
+    return tuple(torch.as_tensor(np.concatenate(x)).long() for x in (owner, point, nearest))
 
 
 def _tangent_planes(

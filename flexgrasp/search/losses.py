@@ -139,6 +139,21 @@ def finger_gap_loss(sd: torch.Tensor, near: torch.Tensor, gap_m: float) -> torch
     return (torch.relu(sd - gap_m).square() * near.to(sd)).sum(1)
 
 
+def object_in_hand_loss(
+    object_points: torch.Tensor,
+    hand_points: torch.Tensor,
+    hand_normals: torch.Tensor,
+    owner: torch.Tensor,
+    batch: int,
+) -> torch.Tensor:
+    """Summed squared depth (m^2) of object points behind the tangent plane of their nearest
+    hand vertex, per hand: object_points, hand_points (that nearest vertex), hand_normals (its
+    outward unit normal), all (P, 3); owner (P,) the hand of each pair in 0..batch-1 -> (batch,).
+    Near the surface (a few mm) the plane stands in for the hand mesh's signed distance."""
+    depth = torch.relu(-((object_points - hand_points) * hand_normals).sum(-1))
+    return hand_points.new_zeros(batch).index_add(0, owner, depth.square())
+
+
 def penetration_depth_loss(sd: torch.Tensor) -> torch.Tensor:
     """Summed squared depth (m^2) of points inside a surface: sd (B, H) -> (B,)."""
     return torch.relu(-sd).square().sum(1)
