@@ -532,6 +532,34 @@ def train_pose_prior_cmd(
         console.print(f"  {name}: {path}")
 
 
+@train_app.command("pose-ground-shape")
+def train_pose_ground_shape_cmd(
+    out: Path = typer.Option(
+        ..., "--out", help="Output folder (the shipped files stay as they are)."
+    ),
+    seed: int = typer.Option(0, help="Random seed of the shapes, the samples and the fit."),
+    shapes: int = typer.Option(64, min=1, help="Body shapes drawn over anny's sliders."),
+    samples_per_shape: int = typer.Option(750, min=1, help="Prior samples stood per shape."),
+    epochs: int = typer.Option(300, min=1, help="Epochs of the correction's fit."),
+) -> None:
+    """Train the pose-ground prior's correction for body shapes other than the mean adult, on
+    the shipped pose VAE and pose-ground prior (README "Body shapes")."""
+    from flexgrasp.data import POSE_GROUND_FILE, POSE_GROUND_SHAPE_FILE, POSE_PRIOR_FILE
+    from flexgrasp.priors.pose_ground import PoseGroundMLP
+    from flexgrasp.priors.vposer import PoseVAE
+    from flexgrasp.train.pose_ground_shape import ShapeCorrectionTraining, train_shape_correction
+
+    cfg = ShapeCorrectionTraining(
+        seed=seed, shapes=shapes, samples_per_shape=samples_per_shape, epochs=epochs
+    )
+    vae, base = PoseVAE.from_file(POSE_PRIOR_FILE), PoseGroundMLP.from_file(POSE_GROUND_FILE)
+    model = train_shape_correction(vae, base, cfg, log=console.print)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / POSE_GROUND_SHAPE_FILE.name
+    model.to_file(path, **model.meta)
+    console.print(f"  pose_ground_shape: {path}")
+
+
 @train_app.command("grasp-prior")
 def train_grasp_prior_cmd(
     out: Path = typer.Option(..., "--out", help="Output folder (the shipped file stays as it is)."),
@@ -727,6 +755,9 @@ def eval_pose_prior_cmd(
     seed: int = typer.Option(0, help="Random seed of the samples."),
     prior: Path | None = typer.Option(None, help="Pose prior file (default: shipped)."),
     pose_ground: Path | None = typer.Option(None, help="Pose-ground prior file."),
+    shape_correction: Path | None = typer.Option(
+        None, help="Its shape correction file (default: shipped; used off the mean adult)."
+    ),
     corpus: Path | None = typer.Option(None, help="Corpus file (default: shipped)."),
     body: str | None = typer.Option(
         None, "--body", help="Measure at this body shape: age=6,height=1.15 (as grasp's)."
@@ -735,7 +766,7 @@ def eval_pose_prior_cmd(
     """Plausibility of pose-prior samples: limits, self-penetration, balance, families."""
     from flexgrasp.evaluate.pose_prior import evaluate_pose_prior
     from flexgrasp.models import load_body_model
-    from flexgrasp.priors.pose_ground import PoseGroundMLP
+    from flexgrasp.priors.pose_ground import PoseGroundMLP, ShapeCorrectionMLP
     from flexgrasp.priors.vposer import PoseVAE
 
     cfg = Config()
@@ -749,6 +780,7 @@ def eval_pose_prior_cmd(
         corpus_path=corpus,
         samples=samples,
         seed=seed,
+        correction=ShapeCorrectionMLP.from_file(shape_correction) if shape_correction else None,
     )
     console.print_json(json.dumps(metrics))
     console.print(f"wrote {out / 'metrics.json'} and {out / 'samples.png'}")

@@ -15,6 +15,8 @@ DATA_DIR = Path(__file__).resolve().parent
 POSE_PRIOR_FILE = DATA_DIR / "anny_pose_prior.pt"
 #: pose-ground MLP: body pose -> pelvis pitch and roll over the floor (same command)
 POSE_GROUND_FILE = DATA_DIR / "anny_pose_ground.pt"
+#: its correction for other anny body shapes (``flexgrasp train pose-ground-shape``)
+POSE_GROUND_SHAPE_FILE = DATA_DIR / "anny_pose_ground_shape.pt"
 #: the pose corpus both were trained on (same command)
 POSE_CORPUS_FILE = DATA_DIR / "anny_pose_corpus.pt"
 #: GrabNet-style grasp prior for the anny right hand (``flexgrasp train grasp-prior``)
@@ -28,5 +30,6 @@ __all__ = [
     "GRASP_PRIOR_FILE",
     "POSE_CORPUS_FILE",
     "POSE_GROUND_FILE",
+    "POSE_GROUND_SHAPE_FILE",
     "POSE_PRIOR_FILE",
 ]

@@ -20,8 +20,9 @@ import torch
 from flexgrasp.data import POSE_CORPUS_FILE, POSE_GROUND_FILE, POSE_PRIOR_FILE
 from flexgrasp.models.base import joint_limits_of
 from flexgrasp.models.pose_checks import PoseChecks, find_support
+from flexgrasp.priors import anny_pose_ground
 from flexgrasp.priors.base import PoseGroundPrior, PosePrior, ground_orientation
-from flexgrasp.priors.pose_ground import PoseGroundMLP
+from flexgrasp.priors.pose_ground import PoseGroundMLP, ShapeCorrectionMLP
 from flexgrasp.priors.vposer import PoseVAE
 from flexgrasp.safe_files import load_torch_file
 from flexgrasp.viz.render import MeshItem, contact_sheet
@@ -85,12 +86,16 @@ def evaluate_pose_prior(
     samples: int = 1000,
     seed: int = 0,
     sheet_samples: int = 32,
+    correction: ShapeCorrectionMLP | None = None,
 ) -> dict:
     """Write ``metrics.json`` and ``samples.png`` (a grid of samples standing on the floor)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     prior = prior or PoseVAE.from_file(POSE_PRIOR_FILE)
-    pgp = pgp or PoseGroundMLP.from_file(POSE_GROUND_FILE)
+    # the search's own prior for this body: the shape correction applied off the mean adult
+    pgp = anny_pose_ground(
+        body.phenotype, pgp or PoseGroundMLP.from_file(POSE_GROUND_FILE), correction
+    )
     corpus = load_torch_file(corpus_path or POSE_CORPUS_FILE)
     checks = PoseChecks.for_anny(body)
     pose = prior.sample(samples, torch.Generator().manual_seed(seed))

@@ -2,8 +2,15 @@
 
 from __future__ import annotations
 
-from flexgrasp.config import Config
-from flexgrasp.data import GRASP_PRIOR_FILE, POSE_GROUND_FILE, POSE_PRIOR_FILE
+import torch
+
+from flexgrasp.config import MEAN_ADULT_PHENOTYPE, Config
+from flexgrasp.data import (
+    GRASP_PRIOR_FILE,
+    POSE_GROUND_FILE,
+    POSE_GROUND_SHAPE_FILE,
+    POSE_PRIOR_FILE,
+)
 from flexgrasp.errors import ConfigError
 from flexgrasp.models import BodyModel
 from flexgrasp.priors.base import (
@@ -16,10 +23,35 @@ from flexgrasp.priors.base import (
     pitch_roll_from_up,
 )
 from flexgrasp.priors.grabnet import load_grabnet, load_grasp_prior
-from flexgrasp.priors.pose_ground import PoseGroundMLP
+from flexgrasp.priors.pose_ground import (
+    PoseGroundMLP,
+    ShapeCorrectionMLP,
+    ShapedPoseGround,
+    sliders_of,
+)
 from flexgrasp.priors.vposer import PoseVAE, load_vposer
 
 _RELEASED = ("vposer_path", "pgp_path", "grabnet_path")
+
+
+def anny_pose_ground(
+    phenotype: dict[str, float] | None,
+    base: PoseGroundMLP | None = None,
+    correction: ShapeCorrectionMLP | None = None,
+) -> PoseGroundPrior:
+    """The pose-ground prior of an anny body with these sliders: ``base`` (default: the shipped
+    mean-adult prior) as it is at the correction's reference shape (the mean adult), else
+    wrapped with the shape correction (default: the shipped one)."""
+    base = base or PoseGroundMLP.from_file(POSE_GROUND_FILE)
+    if phenotype is None:
+        return base
+    if correction is None:
+        if torch.equal(sliders_of(phenotype), sliders_of(MEAN_ADULT_PHENOTYPE)):
+            return base  # the shipped correction's reference: no need to read it
+        correction = ShapeCorrectionMLP.from_file(POSE_GROUND_SHAPE_FILE)
+    if torch.equal(sliders_of(phenotype), correction.reference):
+        return base
+    return ShapedPoseGround(base, correction, phenotype)
 
 
 def load_priors(cfg: Config, body: BodyModel) -> tuple[PosePrior, PoseGroundPrior, GraspPrior]:
@@ -37,7 +69,7 @@ def load_priors(cfg: Config, body: BodyModel) -> tuple[PosePrior, PoseGroundPrio
                 )
         return (
             PoseVAE.from_file(POSE_PRIOR_FILE),
-            PoseGroundMLP.from_file(POSE_GROUND_FILE),
+            anny_pose_ground(getattr(body, "phenotype", None)),
             load_grasp_prior(GRASP_PRIOR_FILE, hand),
         )
     missing = [n for n in _RELEASED if not p.resolved_path(n)]
@@ -54,6 +86,9 @@ def load_priors(cfg: Config, body: BodyModel) -> tuple[PosePrior, PoseGroundPrio
 
 
 __all__ = [
+    "anny_pose_ground",
+    "ShapeCorrectionMLP",
+    "ShapedPoseGround",
     "Grasp",
     "GraspPrior",
     "GroundPose",
