@@ -538,7 +538,7 @@ def train_pose_ground_shape_cmd(
         ..., "--out", help="Output folder (the shipped files stay as they are)."
     ),
     seed: int = typer.Option(0, help="Random seed of the shapes, the samples and the fit."),
-    shapes: int = typer.Option(64, min=1, help="Body shapes drawn over anny's sliders."),
+    shapes: int = typer.Option(96, min=1, help="Body shapes drawn over anny's sliders."),
     samples_per_shape: int = typer.Option(750, min=1, help="Prior samples stood per shape."),
     epochs: int = typer.Option(300, min=1, help="Epochs of the correction's fit."),
 ) -> None:
@@ -553,8 +553,9 @@ def train_pose_ground_shape_cmd(
         seed=seed, shapes=shapes, samples_per_shape=samples_per_shape, epochs=epochs
     )
     vae, base = PoseVAE.from_file(POSE_PRIOR_FILE), PoseGroundMLP.from_file(POSE_GROUND_FILE)
-    model = train_shape_correction(vae, base, cfg, log=console.print)
     out.mkdir(parents=True, exist_ok=True)
+    samples = out / "stood_samples.pt"  # not shipped: the training data, to fit again
+    model = train_shape_correction(vae, base, cfg, log=console.print, samples_path=samples)
     path = out / POSE_GROUND_SHAPE_FILE.name
     model.to_file(path, **model.meta)
     console.print(f"  pose_ground_shape: {path}")

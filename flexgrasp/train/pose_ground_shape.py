@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 
@@ -34,11 +35,13 @@ class ShapeCorrectionTraining:
     """Settings of ``flexgrasp train pose-ground-shape`` (the shipped file uses the defaults)."""
 
     seed: int = 0
-    shapes: int = 64
+    shapes: int = 96
     samples_per_shape: int = 750
     ages_years: tuple[float, float] = (5.0, 80.0)  # drawn uniformly; the other sliders U(0, 1)
-    margin_m: float = 0.01  # the centre of mass this far inside the support (as round 2's)
-    hidden: int = 256
+    # the centre of mass this far inside the support (as the prior's own round 2); 2 cm left
+    # out more of the samples the search visits: 1.95 m adult balanced 87-89 % against 89-90 %
+    margin_m: float = 0.01
+    hidden: int = 512  # 256 on 64 shapes: the same shares within 0.3 points
     epochs: int = 300
     lr: float = 3e-3
 
@@ -113,12 +116,19 @@ def fit_correction(
 
 
 def train_shape_correction(
-    vae: PoseVAE, base: PoseGroundMLP, cfg: ShapeCorrectionTraining, log=print
+    vae: PoseVAE,
+    base: PoseGroundMLP,
+    cfg: ShapeCorrectionTraining,
+    log=print,
+    samples_path: Path | None = None,
 ) -> ShapeCorrectionMLP:
-    """Draw the shapes, stand the prior's samples at each, fit the correction."""
+    """Draw the shapes, stand the prior's samples at each (saved to ``samples_path`` when
+    given), fit the correction."""
     shapes = training_shapes(cfg.shapes, cfg.seed, cfg.ages_years)
     log(f"standing {cfg.samples_per_shape} prior samples at each of {len(shapes)} body shapes")
     data = stood_samples(vae, shapes, cfg, log)
+    if samples_path is not None:  # to fit again without standing them again
+        torch.save(data, samples_path)
     log(f"fitting the correction on {len(data['pose'])} stood samples")
     model = fit_correction(base, data, cfg, log)
     model.meta = {"seed": cfg.seed, "settings": vars(cfg), "stood": len(data["pose"])}
