@@ -15,8 +15,8 @@ the postures the priors chose as they were.
    subsets), within the joint limits. The pose-ground prior keeps reading the decoded pose.
 2. **Contact** (``search.contact_steps``, ablation ``no_contact``): Adam steps on the finger
    joints of the body's hand, at the wrist the reach left: hand vertices that start within
-   ``search.contact_band_m`` of the object are drawn to ``search.contact_gap_m`` of its surface
-   (``search.contact_gap_m``), any inside the object or the obstacles pushed out
+   ``search.contact_band_m`` of the object are drawn to ``search.contact_gap_m`` of its
+   surface, any inside the object or the obstacles pushed out
    (``search.w_contact_penetration``), and the object's vertices kept out of the hand
    (``search.w_contact_object_inside``: hand vertices on the surface still let the triangles
    between them cut into it, at the object's edges and corners), the change kept small
@@ -174,11 +174,15 @@ def _nearest_hand_vertices(
     owner, point, nearest = [], [], []
     query = object_points.detach().cpu().numpy()
     for b, hand in enumerate(hands.cpu().numpy()):
-        d, j = cKDTree(hand).query(query, distance_upper_bound=within_m)
-        found = np.flatnonzero(np.isfinite(d))
+        # only the object points in the hand's box are queried (scanned objects: 1e5 points)
+        box = np.all((query >= hand.min(0) - within_m) & (query <= hand.max(0) + within_m), 1)
+        candidates = np.flatnonzero(box)
+        d, j = cKDTree(hand).query(query[candidates], distance_upper_bound=within_m)
+        keep = np.isfinite(d)
+        found, j = candidates[keep], j[keep]
         owner.append(np.full(len(found), b))
         point.append(found)
-        nearest.append(j[found])
+        nearest.append(j)
     return tuple(torch.as_tensor(np.concatenate(x)).long() for x in (owner, point, nearest))
 
 
