@@ -17,12 +17,12 @@ import numpy as np
 import roma
 import torch
 
-from flexgrasp.data import POSE_CORPUS_FILE, POSE_GROUND_FILE, POSE_PRIOR_FILE
+from flexgrasp.data import POSE_CORPUS_FILE, POSE_PRIOR_FILE
 from flexgrasp.models.base import joint_limits_of
 from flexgrasp.models.pose_checks import PoseChecks, find_support
 from flexgrasp.priors import anny_pose_ground
 from flexgrasp.priors.base import PoseGroundPrior, PosePrior, ground_orientation
-from flexgrasp.priors.pose_ground import PoseGroundMLP, ShapeCorrectionMLP
+from flexgrasp.priors.pose_ground import ShapeCorrectionMLP
 from flexgrasp.priors.vposer import PoseVAE
 from flexgrasp.safe_files import load_torch_file
 from flexgrasp.viz.render import MeshItem, contact_sheet
@@ -93,9 +93,7 @@ def evaluate_pose_prior(
     out_dir.mkdir(parents=True, exist_ok=True)
     prior = prior or PoseVAE.from_file(POSE_PRIOR_FILE)
     # the search's own prior for this body: the shape correction applied off the mean adult
-    pgp = anny_pose_ground(
-        body.phenotype, pgp or PoseGroundMLP.from_file(POSE_GROUND_FILE), correction
-    )
+    pgp = anny_pose_ground(body.phenotype, pgp, correction)
     corpus = load_torch_file(corpus_path or POSE_CORPUS_FILE)
     checks = PoseChecks.for_anny(body)
     pose = prior.sample(samples, torch.Generator().manual_seed(seed))

@@ -28,6 +28,7 @@ from flexgrasp.models.pose_checks import PoseChecks
 from flexgrasp.priors.pose_ground import SHAPE_KEYS, PoseGroundMLP, ShapeCorrectionMLP, sliders_of
 from flexgrasp.priors.vposer import PoseVAE
 from flexgrasp.train.pose_corpus import stand_on_legs
+from flexgrasp.train.pose_prior import fit_huber
 
 
 @dataclass
@@ -91,27 +92,16 @@ def fit_correction(
     by a Huber loss (radians, metres) as the prior's own training."""
     torch.manual_seed(cfg.seed)
     model = ShapeCorrectionMLP(base.num_joints, MEAN_ADULT_PHENOTYPE, cfg.hidden)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.epochs)
     with torch.no_grad():
         g = base(data["pose"])
         residual = torch.stack(
             [data["pitch"] - g.pitch, data["roll"] - g.roll, data["height"] - g.height], -1
         )
-    gen = torch.Generator().manual_seed(cfg.seed + 2)
-    n = len(residual)
-    for epoch in range(cfg.epochs):
-        perm = torch.randperm(n, generator=gen)
-        for i in range(0, n, 256):
-            idx = perm[i : i + 256]
-            pred = model(data["pose"][idx], data["sliders"][idx])
-            loss = torch.nn.functional.huber_loss(pred, residual[idx], delta=0.05)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-        sched.step()
-        if epoch % 50 == 0 or epoch == cfg.epochs - 1:
-            log(f"  correction epoch {epoch}: loss {float(loss.detach()):.5f}")
+
+    def predict(idx: torch.Tensor) -> torch.Tensor:
+        return model(data["pose"][idx], data["sliders"][idx])
+
+    fit_huber(model, predict, residual, cfg.epochs, cfg.lr, cfg.seed + 2, log, "correction", 50)
     return model.eval().requires_grad_(False)
 
 

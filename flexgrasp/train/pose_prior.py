@@ -242,24 +242,44 @@ def train_pose_ground(
     """fc1/fc2 MLP regressing (pitch, roll, height) with a Huber loss (radians, metres)."""
     torch.manual_seed(cfg.seed)
     model = PoseGroundMLP(poses.shape[1], cfg.pgp_hidden)
-    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.pgp_epochs)
     target = torch.stack([pitch, roll, height], -1).float()
-    gen = torch.Generator().manual_seed(cfg.seed + 1)
-    for epoch in range(cfg.pgp_epochs):
-        perm = torch.randperm(len(poses), generator=gen)
-        for i in range(0, len(poses), 256):
+
+    def predict(idx: torch.Tensor) -> torch.Tensor:
+        g = model(poses[idx])
+        return torch.stack([g.pitch, g.roll, g.height], -1)
+
+    fit_huber(model, predict, target, cfg.pgp_epochs, 3e-3, cfg.seed + 1, log, "pose-ground", 100)
+    return model.eval().requires_grad_(False)
+
+
+def fit_huber(
+    model: torch.nn.Module,
+    predict,
+    target: torch.Tensor,
+    epochs: int,
+    lr: float,
+    seed: int,
+    log=print,
+    label: str = "fit",
+    log_every: int = 100,
+) -> None:
+    """Adam (cosine schedule) on ``model``'s parameters against a Huber loss (delta 0.05:
+    radians, metres) between ``predict(idx)`` (n, k) and ``target[idx]``, over shuffled batches
+    of 256 of ``target``'s (N, k) rows, shuffled by ``seed``."""
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs)
+    gen = torch.Generator().manual_seed(seed)
+    for epoch in range(epochs):
+        perm = torch.randperm(len(target), generator=gen)
+        for i in range(0, len(target), 256):
             idx = perm[i : i + 256]
-            g = model(poses[idx])
-            pred = torch.stack([g.pitch, g.roll, g.height], -1)
-            loss = torch.nn.functional.huber_loss(pred, target[idx], delta=0.05)
+            loss = torch.nn.functional.huber_loss(predict(idx), target[idx], delta=0.05)
             opt.zero_grad()
             loss.backward()
             opt.step()
         sched.step()
-        if epoch % 100 == 0 or epoch == cfg.pgp_epochs - 1:
-            log(f"  pose-ground epoch {epoch}: loss {float(loss.detach()):.5f}")
-    return model.eval().requires_grad_(False)
+        if epoch % log_every == 0 or epoch == epochs - 1:
+            log(f"  {label} epoch {epoch}: loss {float(loss.detach()):.5f}")
 
 
 def balance_prior_samples(
