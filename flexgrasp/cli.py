@@ -275,7 +275,8 @@ def _run_grasp(scene_path: Path, out: Path, cfg: Config) -> int:
             f"posture: plausible {m['plausible_pct']:.0f} % (best sample "
             f"{'yes' if m['top1_plausible_pct'] else 'no'}), balanced {m['balanced_pct']:.0f} %, "
             f"free arm raised {m['free_arm_raised_pct']:.0f} %, needless tiptoes "
-            f"{m['needless_toes_pct']:.0f} %, REBA {m['reba_mean']:.1f}"
+            f"{m['needless_toes_pct']:.0f} %, needless crouch {m['needless_crouch_pct']:.0f} %, "
+            f"free arm out {m['free_arm_out_pct']:.0f} %, REBA {m['reba_mean']:.1f}"
         )
     console.print(
         f"wrote {out}/: "

@@ -68,6 +68,7 @@ class Ablation(StrEnum):
     no_balance = "no_balance"
     no_flat_feet = "no_flat_feet"
     no_effort = "no_effort"
+    no_crouch = "no_crouch"
     no_posture = "no_posture"
     # the finishing steps after the search (not in the paper): the arm onto the grasp, the
     # fingers onto the object
@@ -157,6 +158,9 @@ class GeometryConfig:
     # the search reads exact distances where the grid is within this of the surface (0: the
     # grid alone); the metrics are always exact
     sdf_refine_m: float = 0.0025
+    # free pockets the obstacles enclose (a closed cabinet of thin panels) count as solid in
+    # the optimizer's grid (SDFGrid.fill_enclosed); the metrics keep the meshes as they are
+    fill_enclosed: bool = True
 
 
 SEARCH_METHODS = tuple(m.value for m in SearchMethod)
@@ -204,6 +208,15 @@ class SearchConfig:
     # than ~27 deg below the horizontal). 0.3 (15 cm) left free arms held out sideways, which
     # a blind rater rejected; 0.6 leaned the demo's bodies back and cost contact
     free_arm_drop: float = 0.45
+    # the free upper arm costs (per unit of sine) pointing out to the side beyond this angle
+    # (degrees; REBA's "abducted" is 45): free arms held out sideways, below the shoulder,
+    # were what raters rejected most after the crouches
+    w_free_arm_out: float = 0.5
+    free_arm_out_deg: float = 30.0
+    # knee flexion (per radian, each knee) beyond what the object's height needs: 30 deg at
+    # or above the stoop reach, 3 deg more per cm below (posture.free_knee_flexion_deg);
+    # needless squats and lunges at table height were the raters' first complaint
+    w_crouch: float = 0.5
     wrist_weight: float = 3.0
     # finishing (not in the paper; flexgrasp/search/finishing.py, docs/method.md
     # "Finishing"): after the search, Adam steps on the kept humans' right-arm joints bring
@@ -360,6 +373,9 @@ BOUNDS: dict[str, Bounds] = {
     "search.w_balance": _WEIGHT,
     "search.w_flat_feet": _WEIGHT,
     "search.w_effort": _WEIGHT,
+    "search.w_free_arm_out": _WEIGHT,
+    "search.w_crouch": _WEIGHT,
+    "search.free_arm_out_deg": Bounds(0, 90),
     "search.free_arm_drop": Bounds(0, 1),
     "search.wrist_weight": _SCALE,
     "search.reach_steps": Bounds(0, 1e4),

@@ -13,12 +13,20 @@ The README ("Posture") gives each formula; in short:
 - ``on_toes``: every floor contact is a foot, and every foot on the floor has its heel more than
   2 cm up; ``needless_toes``: on toes although the object's centre is within the body's
   flat-footed reach (:attr:`PostureModel.flat_reach_m`);
+- ``knee_flexion_deg``: the more bent knee's flexion (hip-knee against knee-ankle);
+  ``needless_crouch``: that knee bent more than 30 deg beyond what the object's height needs
+  (:func:`free_knee_flexion_deg`: 30 deg where the body reaches the object with straight
+  legs and a 45 deg stoop, :attr:`PostureModel.stoop_reach_m`; more below that), i.e. past
+  60 deg, REBA's deepest leg band, for an object at table height;
+- ``free_arm_out``: the free upper arm abducted, pointing out to the side by more than 45 deg
+  (REBA's abduction);
 - ``lean_deg``: pelvis-to-neck from vertical;
 - ``static_effort_nm``: sum of the gravity torques at the lumbar spine, hips, knees and
   shoulders (mass beyond the joint x horizontal lever arm x g), minus those of the same body
   standing in its rest pose;
 - ``reba``: the REBA score from the joint angles (load, coupling and activity scores 0);
-- ``plausible``: balanced, free arm not raised, no needless tiptoes.
+- ``plausible``: balanced, free arm neither raised nor out, no needless tiptoes, no
+  needless crouch.
 """
 
 from __future__ import annotations
@@ -50,6 +58,15 @@ BALANCE_TOLERANCE_CM = 1.0
 HEEL_LIFT_M = 0.02  # a heel this far up is off the floor
 UPRIGHT_DEG = 5.0  # REBA's "upright" trunk, and the least twist or side-bend that counts
 BEND_DEG = 10.0
+#: a knee may bend this much for any object (REBA's legs score rises at 30 deg); the crouch
+#: that counts against plausibility is 30 deg beyond what the object needs
+FREE_KNEE_FLEXION_DEG = 30.0
+NEEDLESS_CROUCH_EXTRA_DEG = 30.0
+#: below the stoop reach, each centimetre lower frees 3 deg more knee flexion (20 cm lower:
+#: a full squat is free)
+KNEE_FLEXION_DEG_PER_M = 300.0
+STOOP_DEG = 45.0  # the trunk flexion of the stoop reach
+ABDUCTED_DEG = 45.0  # REBA's abducted upper arm
 
 #: REBA Table A [neck 1-3][trunk 1-5][legs 1-4], Table B [lower arm 1-2][upper arm 1-6]
 #: [wrist 1-3], Table C [score A 1-12][score B 1-12]
@@ -92,6 +109,9 @@ POSTURE_METRIC_KEYS = (
     "balanced_pct",
     "free_arm_raised_pct",
     "needless_toes_pct",
+    "needless_crouch_pct",
+    "free_arm_out_pct",
+    "knee_flexion_deg",
     "lean_deg",
     "static_effort_nm",
     "reba_mean",
@@ -103,6 +123,9 @@ POSTURE_KEYS = (
     "free_arm_raised",
     "on_toes",
     "needless_toes",
+    "knee_flexion_deg",
+    "needless_crouch",
+    "free_arm_out",
     "lean_deg",
     "static_effort_nm",
     "reba",
@@ -180,6 +203,13 @@ def reba_score(
 
 
 # ------------------------------------------------------------------------------ geometry
+def free_knee_flexion_deg(object_height_m: float, stoop_reach_m: float) -> float:
+    """The knee flexion (degrees) an object at this centre height asks for at most: 30 deg at
+    or above the body's stoop reach, 3 deg more per centimetre below it."""
+    below = max(0.0, stoop_reach_m - object_height_m)
+    return FREE_KNEE_FLEXION_DEG + KNEE_FLEXION_DEG_PER_M * below
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
@@ -275,6 +305,9 @@ class PostureModel:
     skeleton: Skeleton
     segment_mass_kg: np.ndarray  # (S,)
     flat_reach_m: float
+    #: the lowest object centre reached with straight legs: the trunk flexed 45 deg at the
+    #: hips, the arm hanging (0.60 m for the mean adult)
+    stoop_reach_m: float = 0.0
     rest_effort_nm: float = 0.0
     #: the rest pose's neck flexion: REBA's neutral neck (the cervical joints lean forward)
     rest_neck_deg: float = 0.0
@@ -306,7 +339,10 @@ class PostureModel:
         # the arm raised straight up, flat-footed: shoulder height plus the arm's segments
         chain = [j[sk.joints[n]] for n in ("shoulder.R", "elbow.R", "wrist.R", "hand.R")]
         arm = sum(np.linalg.norm(q - p) for p, q in zip(chain[:-1], chain[1:], strict=True))
-        model = cls(sk, shares * mass, float(chain[0][2] + arm))
+        hips_z = float(np.mean([j[sk.joints[f"hip.{s}"], 2] for s in "LR"]))
+        trunk = float(chain[0][2]) - hips_z
+        stoop = hips_z + trunk * np.cos(np.radians(STOOP_DEG)) - arm
+        model = cls(sk, shares * mass, float(chain[0][2] + arm), float(stoop))
         model.rest_effort_nm = float(model.effort(v[None], j[None])[0])
         model.rest_neck_deg = float(_body_frame(j[None], sk)[2][0])
         return model
@@ -344,6 +380,27 @@ def _body_frame(joints: np.ndarray, sk: Skeleton):
     return lateral, forward, sign * _angle_deg(neck, trunk)
 
 
+def knee_flexion_deg(joints: np.ndarray, sk: Skeleton) -> np.ndarray:
+    """(K, J, 3) -> (K, 2) flexion of the left and right knee, degrees (0: straight)."""
+    J = {k: joints[:, i] for k, i in sk.joints.items()}
+    return np.stack(
+        [
+            180 - _angle_deg(J[f"hip.{s}"] - J[f"knee.{s}"], J[f"ankle.{s}"] - J[f"knee.{s}"])
+            for s in "LR"
+        ],
+        1,
+    )
+
+
+def free_arm_abduction_deg(joints: np.ndarray, sk: Skeleton) -> np.ndarray:
+    """(K, J, 3) -> (K,) how far (degrees) the free (left) upper arm points out to the left:
+    the arcsine of its direction's component along the body's lateral axis (REBA's
+    abduction; 0 hanging or reaching forward, 90 straight out sideways)."""
+    lateral, _, _ = _body_frame(joints, sk)
+    arm = _unit(joints[:, sk.joints["elbow.L"]] - joints[:, sk.joints["shoulder.L"]])
+    return np.degrees(np.arcsin(np.clip((arm * lateral).sum(1), -1, 1)))
+
+
 def _reba_rows(joints: np.ndarray, sk: Skeleton, feet_bearing: np.ndarray, rest_neck_deg: float):
     """(K, J, 3) joints -> per sample the REBA score and its parts."""
     J = {k: joints[:, i] for k, i in sk.joints.items()}
@@ -359,12 +416,7 @@ def _reba_rows(joints: np.ndarray, sk: Skeleton, feet_bearing: np.ndarray, rest_
     neck = J["head"] - J["neck"]
     n_flex = neck_flex - rest_neck_deg
     n_side = np.degrees(np.arcsin(np.clip(np.abs((_unit(neck) * lateral).sum(1)), 0, 1)))
-    knee = np.maximum(
-        *[
-            180 - _angle_deg(J[f"hip.{s}"] - J[f"knee.{s}"], J[f"ankle.{s}"] - J[f"knee.{s}"])
-            for s in "LR"
-        ]
-    )
+    knee = knee_flexion_deg(joints, sk).max(1)
     rows = []
     for k in range(len(joints)):
         trunk_s = reba_trunk_score(t_flex[k], t_side[k] > BEND_DEG or t_twist[k] > BEND_DEG)
@@ -421,6 +473,8 @@ def posture_measures(
     effort = model.effort(vertices, joints) - model.rest_effort_nm
     seg = sk.segment_of_vertex
     feet = {s: seg == SEGMENTS.index(f"foot.{s}") for s in "LR"}
+    free_knee = free_knee_flexion_deg(object_height_m, model.stoop_reach_m)
+    abduction = free_arm_abduction_deg(joints, sk)
     rows_geo, bearing = [], []
     for k in range(len(vertices)):
         v = vertices[k]
@@ -434,6 +488,7 @@ def posture_measures(
         margin = support_margin_m(v, com[k]) * 100
         left_up = joints[k, sk.joints["wrist.L"], 2] > joints[k, sk.joints["shoulder.L"], 2]
         trunk = joints[k, sk.joints["neck"]] - joints[k, sk.joints["pelvis"]]
+        knee = float(knee_flexion_deg(joints[k : k + 1], sk).max())
         rows_geo.append(
             {
                 "balanced": bool(margin >= -BALANCE_TOLERANCE_CM),
@@ -441,6 +496,9 @@ def posture_measures(
                 "free_arm_raised": bool(left_up),
                 "on_toes": on_toes,
                 "needless_toes": bool(on_toes and object_height_m <= model.flat_reach_m),
+                "knee_flexion_deg": knee,
+                "needless_crouch": bool(knee > free_knee + NEEDLESS_CROUCH_EXTRA_DEG),
+                "free_arm_out": bool(abduction[k] > ABDUCTED_DEG),
                 "lean_deg": float(_angle_deg(trunk, np.array([0.0, 0.0, 1.0]))),
                 "static_effort_nm": float(effort[k]),
             }
@@ -451,9 +509,8 @@ def posture_measures(
     rows = []
     for geo, rb in zip(rows_geo, reba, strict=True):
         row = {**geo, **rb}
-        row["plausible"] = bool(
-            row["balanced"] and not row["free_arm_raised"] and not row["needless_toes"]
-        )
+        faults = ("free_arm_raised", "free_arm_out", "needless_toes", "needless_crouch")
+        row["plausible"] = bool(row["balanced"] and not any(row[f] for f in faults))
         rows.append(row)
     return rows
 
@@ -463,14 +520,21 @@ def aggregate_posture(rows: list[dict]) -> dict[str, float]:
     first (best) sample, the rest in their units."""
     if not rows:
         return {}
-    pct = lambda key: 100.0 * float(np.mean([r[key] for r in rows]))  # noqa: E731
-    mean = lambda key: float(np.mean([r[key] for r in rows]))  # noqa: E731
+
+    def mean(key: str) -> float:  # rows of older results may lack the newer measures
+        values = [r[key] for r in rows if key in r]
+        return float(np.mean(values)) if values else float("nan")
+
+    pct = lambda key: 100.0 * mean(key)  # noqa: E731
     return {
         "plausible_pct": pct("plausible"),
         "top1_plausible_pct": 100.0 * float(rows[0]["plausible"]),
         "balanced_pct": pct("balanced"),
         "free_arm_raised_pct": pct("free_arm_raised"),
         "needless_toes_pct": pct("needless_toes"),
+        "needless_crouch_pct": pct("needless_crouch"),
+        "free_arm_out_pct": pct("free_arm_out"),
+        "knee_flexion_deg": mean("knee_flexion_deg"),
         "lean_deg": mean("lean_deg"),
         "static_effort_nm": mean("static_effort_nm"),
         "reba_mean": mean("reba"),

@@ -10,6 +10,7 @@ from flexgrasp.geometry.rotations import axis_rotation
 from flexgrasp.posture import (
     PostureModel,
     aggregate_posture,
+    free_knee_flexion_deg,
     posture_measures,
     reba_lower_arm_score,
     reba_neck_score,
@@ -83,6 +84,37 @@ def test_tiptoes_count_only_within_flat_footed_reach(anny_body, model):
     assert high["on_toes"] and not high["needless_toes"]
 
 
+def test_a_crouch_counts_only_where_the_object_is_high_enough_to_stand(anny_body, model):
+    # a squat: thighs raised 90 deg, knees bent 110 deg, the trunk upright
+    squat = _pose(
+        anny_body,
+        **ARMS_DOWN,
+        upperleg01_L=(-90, 0, 0),
+        upperleg01_R=(-90, 0, 0),
+        lowerleg01_L=(110, 0, 0),
+        lowerleg01_R=(110, 0, 0),
+    )
+    stand = posture_measures(*_standing(anny_body, _pose(anny_body, **ARMS_DOWN)), model, 0.75)[0]
+    at_table = posture_measures(*_standing(anny_body, squat), model, 0.75)[0]
+    on_floor = posture_measures(*_standing(anny_body, squat), model, 0.15)[0]
+    assert stand["knee_flexion_deg"] < 10 and not stand["needless_crouch"]
+    assert at_table["knee_flexion_deg"] > 90
+    assert at_table["needless_crouch"] and not at_table["plausible"]
+    assert not on_floor["needless_crouch"]  # 0.15 m is below the straight-legged stoop reach
+    assert 0.4 < model.stoop_reach_m < 0.8
+    assert free_knee_flexion_deg(0.75, 0.6) == 30
+    assert free_knee_flexion_deg(0.4, 0.6) == pytest.approx(90)
+
+
+def test_a_free_arm_held_out_sideways_is_flagged(anny_body, model):
+    down = posture_measures(*_standing(anny_body, _pose(anny_body, **ARMS_DOWN)), model, 1.0)[0]
+    out = _pose(anny_body, upperarm01_R=(0, 0, 45), upperarm01_L=(0, 0, 30))  # left arm out
+    sideways = posture_measures(*_standing(anny_body, out), model, 1.0)[0]
+    assert not down["free_arm_out"]
+    assert sideways["free_arm_out"] and not sideways["free_arm_raised"]
+    assert not sideways["plausible"]
+
+
 def test_reba_of_standing_and_of_a_deep_stoop(anny_body, model):
     # by hand: trunk 1, neck 1, legs 1 -> A 1; upper arm 1, lower arm 2 (straight), wrist 1
     # -> B 1; C(1, 1) = 1
@@ -140,6 +172,9 @@ def test_aggregates_are_shares_of_the_kept_samples():
             "balanced": True,
             "free_arm_raised": False,
             "needless_toes": False,
+            "needless_crouch": False,
+            "free_arm_out": True,
+            "knee_flexion_deg": 10.0,
             "lean_deg": 10.0,
             "static_effort_nm": 5.0,
             "reba": 3,
@@ -149,6 +184,9 @@ def test_aggregates_are_shares_of_the_kept_samples():
             "balanced": False,
             "free_arm_raised": True,
             "needless_toes": True,
+            "needless_crouch": True,
+            "free_arm_out": True,
+            "knee_flexion_deg": 90.0,
             "lean_deg": 30.0,
             "static_effort_nm": 15.0,
             "reba": 7,
@@ -157,3 +195,8 @@ def test_aggregates_are_shares_of_the_kept_samples():
     agg = aggregate_posture(rows)
     assert agg["plausible_pct"] == 50 and agg["top1_plausible_pct"] == 100
     assert agg["free_arm_raised_pct"] == 50 and agg["reba_mean"] == 5 and agg["lean_deg"] == 20
+    assert agg["needless_crouch_pct"] == 50 and agg["free_arm_out_pct"] == 100
+    assert agg["knee_flexion_deg"] == 50
+    # rows of an older result, without the newer measures, leave them undefined
+    old = aggregate_posture([{k: v for k, v in r.items() if k != "needless_crouch"} for r in rows])
+    assert np.isnan(old["needless_crouch_pct"]) and old["plausible_pct"] == 50

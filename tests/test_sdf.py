@@ -192,3 +192,38 @@ def test_grid_band_on_open_furniture():
     assert np.mean((g[near] < 0) == (exact[near] < 0)) > 0.995
     # interpolation errs by millimetres at the corners of 2 cm panels (as without the band)
     assert np.quantile(np.abs(g[near] - exact[near]), 0.99) < 0.005
+
+
+def _cabinet(front: bool) -> list[trimesh.Trimesh]:
+    """A 60 x 50 x 80 cm cabinet of 18 mm panels standing on legs; with or without a front."""
+    w, d, h, t = 0.6, 0.5, 0.8, 0.018
+    panels = [
+        ((0, 0, 0.1), (w, d, t)),
+        ((0, 0, 0.1 + h), (w, d, t)),
+        ((-w / 2, 0, 0.1 + h / 2), (t, d, h)),
+        ((w / 2, 0, 0.1 + h / 2), (t, d, h)),
+        ((0, d / 2, 0.1 + h / 2), (w, t, h)),
+    ] + ([((0, -d / 2, 0.1 + h / 2), (w, t, h))] if front else [])
+    meshes = []
+    for centre, extents in panels:
+        m = trimesh.creation.box(extents=extents)
+        m.apply_translation(centre)
+        meshes.append(m)
+    return meshes
+
+
+def test_enclosed_pockets_become_solid_and_open_shelves_stay_free():
+    probe = torch.tensor([[0.0, 0.0, 0.5], [0.0, -0.4, 0.5]])  # inside, in front
+    closed = SDFGrid.from_exact(ExactSDF(_cabinet(True), margin_m=0.005), voxel_m=0.01)
+    before = closed(probe).clone()
+    volume = closed.fill_enclosed(keep_points=np.array([[2.0, 0.0, 0.5]]))
+    after = closed(probe)
+    assert 0.15 < volume < 0.25  # the cabinet's inside, less the panels
+    assert before[0] > 0.2 and after[0] < -0.2  # the front is 25 cm away: the way out
+    assert after[1] == pytest.approx(before[1])  # outside unchanged
+    # an open front, or the object inside, leaves the pocket free
+    open_front = SDFGrid.from_exact(ExactSDF(_cabinet(False), margin_m=0.005), voxel_m=0.01)
+    assert open_front.fill_enclosed(keep_points=np.zeros((0, 3))) == 0.0
+    kept = SDFGrid.from_exact(ExactSDF(_cabinet(True), margin_m=0.005), voxel_m=0.01)
+    assert kept.fill_enclosed(keep_points=np.array([[0.1, 0.0, 0.5]])) == 0.0
+    assert kept(probe)[0] > 0.2

@@ -125,3 +125,26 @@ def test_free_arm_and_flat_feet_losses():
     heels = torch.tensor([[0.0, 0.1], [0.08, 0.1], [0.08, 0.1]])
     feet_only = torch.tensor([True, True, False])  # the last one kneels
     assert flat_feet_loss(heels, feet_only).tolist() == pytest.approx([0.0, 0.07, 0.0])
+
+
+def test_crouch_and_free_arm_out_losses():
+    from flexgrasp.search.losses import crouch_loss, free_arm_out_loss
+
+    hips = torch.tensor([[[0.1, 0.0, 0.9], [-0.1, 0.0, 0.9]]] * 2)
+    knees = hips - torch.tensor([0.0, 0.0, 0.45])
+    straight = knees - torch.tensor([0.0, 0.0, 0.45])
+    # a knee bent 90 deg: the shank runs backwards, horizontally
+    bent = knees + torch.tensor([0.0, -0.45, 0.0])
+    ankles = torch.stack([straight[0], torch.stack([straight[1, 0], bent[1, 1]])])
+    free = math.radians(30)
+    loss = crouch_loss(hips, knees, ankles, free)
+    assert loss.tolist() == pytest.approx([0.0, math.radians(60)], abs=1e-5)
+    ankles.requires_grad_(True)
+    crouch_loss(hips, knees, ankles, free).sum().backward()
+    assert ankles.grad[1, 1].abs().sum() > 0 and ankles.grad[0].abs().sum() == 0
+
+    shoulder = torch.zeros(3, 3)
+    outward = torch.tensor([[1.0, 0.0, 0.0]] * 3)
+    elbow = torch.tensor([[0.0, 0.0, -0.3], [0.0, 0.2, -0.2], [0.3, 0.0, 0.0]])  # down, ahead, out
+    loss = free_arm_out_loss(shoulder, elbow, outward, math.radians(30))
+    assert loss.tolist() == pytest.approx([0.0, 0.0, 0.5])

@@ -70,6 +70,8 @@ COLUMNS = [
     ("balanced_pct", "Balanced (%) ↑"),
     ("free_arm_raised_pct", "Free arm up (%) ↓"),
     ("needless_toes_pct", "Needless toes (%) ↓"),
+    ("needless_crouch_pct", "Needless crouch (%) ↓"),
+    ("free_arm_out_pct", "Free arm out (%) ↓"),
     ("reba_mean", "REBA ↓"),
     ("seconds_per_instance", "s / instance"),
     ("instances", "instances"),
@@ -321,6 +323,8 @@ def instance_sheet(
                 ("balanced", "unbalanced"),
                 ("free_arm_raised", "arm up"),
                 ("needless_toes", "toes"),
+                ("needless_crouch", "crouch"),
+                ("free_arm_out", "arm out"),
             )
             if key_ in m and bool(m[key_]) != (key_ == "balanced")
         ]
@@ -565,6 +569,8 @@ def plot_posture(rows: list[dict], path: Path) -> None:
         ("balanced_pct", "balanced"),
         ("free_arm_raised_pct", "free arm up"),
         ("needless_toes_pct", "needless toes"),
+        ("needless_crouch_pct", "needless crouch"),
+        ("free_arm_out_pct", "free arm out"),
     ]
     vals = [agg.get(k, np.nan) for k, _ in names]
     a.barh([n for _, n in names][::-1], vals[::-1], color="#4a7fb5")

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 import trimesh
-from scipy.ndimage import distance_transform_edt
+from scipy.ndimage import distance_transform_edt, label
 from scipy.spatial import cKDTree
 
 from flexgrasp.geometry.warp_kernels import MeshBVH, mesh_bvh, trilinear_value_grad
@@ -237,6 +237,60 @@ class SDFGrid(torch.nn.Module):
         fine = fine.astype(np.float32)
         fine[idx] = _band_values(sdf, pts, q_sd[idx], gap[idx])
         return cls(torch.from_numpy(fine), lo, voxel, exact=sdf)
+
+    def fill_enclosed(
+        self,
+        keep_points: np.ndarray,
+        floor_z: float = 0.0,
+        max_volume_m3: float = 2.0,
+    ) -> float:
+        """Make the free pockets that obstacles enclose solid; returns their volume (m^3).
+
+        Furniture from libraries is often built of separate thin panels: a closed cabinet is
+        six slabs around an empty box, so a leg pushed through its front costs only the
+        vertices inside the 2 cm panel, and a body may stand inside it. A free voxel that
+        cannot reach the grid's sides or top through free voxels, with the floor
+        (z <= ``floor_z``) closed, is such a pocket (gaps narrower than a voxel seal it,
+        as they would for a limb); it gets the negative distance to the free space outside,
+        so the field pushes a limb back out the way it came. Left free: pockets holding one of
+        ``keep_points`` (N, 3) (the object, wherever it is) and pockets larger than
+        ``max_volume_m3`` (a closed room is a place to stand, not a cabinet). Values near the
+        panels' outer faces are untouched, so the surfaces the search touches keep their
+        exact distances."""
+        vals = self.values[0, 0]
+        nz, ny, nx = vals.shape
+        z = self.origin[2].item() + self.voxel * np.arange(nz)
+        free = (vals > 0).cpu().numpy()
+        free[z <= floor_z] = False
+        labels, count = label(free)  # 6-connected
+        if count <= 1:
+            return 0.0
+        outside = np.zeros(count + 1, dtype=bool)
+        for face in (labels[-1], labels[:, 0], labels[:, -1], labels[:, :, 0], labels[:, :, -1]):
+            outside[np.unique(face)] = True
+        keep = np.asarray(keep_points, dtype=np.float64).reshape(-1, 3)
+        ijk = np.rint((keep - self.origin.cpu().numpy()) / self.voxel).astype(np.int64)
+        inside_grid = np.all((ijk >= 0) & (ijk < [nx, ny, nz]), axis=1)
+        outside[labels[ijk[inside_grid, 2], ijk[inside_grid, 1], ijk[inside_grid, 0]]] = True
+        sizes = np.bincount(labels.reshape(-1), minlength=count + 1) * self.voxel**3
+        outside |= sizes > max_volume_m3
+        outside[0] = True  # label 0: obstacle (and floor) voxels
+        pocket = ~outside[labels]
+        if not pocket.any():
+            return 0.0
+        # depth below the free space outside: a distance transform over the pockets' box
+        idx = np.nonzero(pocket)
+        lo = np.maximum(np.min(idx, axis=1) - 8, 0)
+        hi = np.minimum(np.max(idx, axis=1) + 9, [nz, ny, nx])
+        box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+        solid = ~free[box] | pocket[box]
+        solid[z[box[0]] <= floor_z] = True  # below the floor counts as solid here too
+        depth = distance_transform_edt(solid) * self.voxel
+        sub = vals[box]
+        sub[torch.from_numpy(pocket[box])] = -torch.from_numpy(
+            np.maximum(depth[pocket[box]] - 0.5 * self.voxel, 0.5 * self.voxel)
+        ).to(vals)
+        return float(pocket.sum() * self.voxel**3)
 
     @classmethod
     def from_points(

@@ -71,6 +71,28 @@ def free_arm_loss(
     return torch.relu(wrist[:, 2] - (shoulder[:, 2] - drop_m))
 
 
+def free_arm_out_loss(
+    shoulder: torch.Tensor, elbow: torch.Tensor, outward: torch.Tensor, max_out_rad: float
+) -> torch.Tensor:
+    """How far the free upper arm points out to the side beyond ``max_out_rad``: the sine of
+    its direction's component along ``outward`` (the body's horizontal lateral axis, towards
+    that arm), less the sine of the limit. shoulder, elbow, outward (B, 3) -> (B,). An arm
+    hanging, reaching forward or resting on the furniture costs nothing."""
+    arm = torch.nn.functional.normalize(elbow - shoulder, dim=-1)
+    return torch.relu((arm * outward).sum(-1) - float(np.sin(max_out_rad)))
+
+
+def crouch_loss(
+    hips: torch.Tensor, knees: torch.Tensor, ankles: torch.Tensor, free_rad: float
+) -> torch.Tensor:
+    """Summed knee flexion (radians) beyond ``free_rad``, what the object's height asks for:
+    hips, knees, ankles (B, 2, 3) of both legs -> (B,). A needless squat, kneel or lunge
+    costs; straight or slightly bent legs do not."""
+    thigh, shank = knees - hips, ankles - knees
+    flexion = torch.atan2(torch.linalg.cross(thigh, shank).norm(dim=-1), (thigh * shank).sum(-1))
+    return torch.relu(flexion - free_rad).sum(-1)
+
+
 def balance_loss(
     points: torch.Tensor,
     com: torch.Tensor,

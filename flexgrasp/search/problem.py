@@ -14,6 +14,7 @@ freezes (paper Table 3). Every search method reads it from here.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -29,6 +30,7 @@ from flexgrasp.posture import (
     PostureModel,
     centre_of_mass,
     effort_weights,
+    free_knee_flexion_deg,
     gravity_torques,
     segment_average,
     segment_centres,
@@ -44,8 +46,10 @@ from flexgrasp.priors import (
 from flexgrasp.scene import Scene
 from flexgrasp.search.losses import (
     balance_loss,
+    crouch_loss,
     flat_feet_loss,
     free_arm_loss,
+    free_arm_out_loss,
     gaze_loss,
     hand_match_loss,
     obstacle_connectivity_loss,
@@ -62,16 +66,19 @@ LOSS_TERMS = (
     "balance",
     "flat_feet",
     "effort",
+    "free_arm_out",
+    "crouch",
 )
-POSTURE_TERMS = ("free_arm", "balance", "flat_feet", "effort")
+POSTURE_TERMS = ("free_arm", "free_arm_out", "balance", "flat_feet", "effort", "crouch")
 #: the posture terms each ablation switches off
 _POSTURE_OFF = {
-    "no_free_arm": ("free_arm",),
+    "no_free_arm": ("free_arm", "free_arm_out"),
     "no_balance": ("balance",),
     "no_flat_feet": ("flat_feet",),
     "no_effort": ("effort",),
-    "no_posture": ("free_arm", "balance", "flat_feet", "effort"),
-    "paper": ("free_arm", "balance", "flat_feet", "effort"),
+    "no_crouch": ("crouch",),
+    "no_posture": POSTURE_TERMS,
+    "paper": POSTURE_TERMS,
 }
 #: the finishing steps (:mod:`.finishing`) each ablation leaves out
 _FINISH_OFF = {"no_reach": ("reach",), "no_contact": ("contact",), "paper": ("reach", "contact")}
@@ -189,6 +196,8 @@ class GraspProblem:
             "balance": s.w_balance,
             "flat_feet": s.w_flat_feet,
             "effort": s.w_effort,
+            "free_arm_out": s.w_free_arm_out,
+            "crouch": s.w_crouch,
         }
         for term in _POSTURE_OFF.get(s.ablation, ()):
             self.weights[term] = 0.0
@@ -212,6 +221,8 @@ class GraspProblem:
         if self.obstacle_exact is None and scene.obstacles:
             self.obstacle_exact = ExactSDF(scene.obstacles, margin_m=g.obstacle_margin_m)
         self.obstacle_grid = None
+        #: volume (m^3) of the free pockets inside furniture made solid (SDFGrid.fill_enclosed)
+        self.enclosed_m3 = 0.0
         if self.obstacle_exact is not None:
             c = scene.object_center
             reach = np.array([[c[0] - 2.0, c[1] - 2.0, 0.0], [c[0] + 2.0, c[1] + 2.0, 2.6]])
@@ -226,6 +237,10 @@ class GraspProblem:
                     max_voxels=g.sdf_max_voxels,
                 ).to(self.device)
                 self.obstacle_grid.refine_m = g.sdf_refine_m
+                if g.fill_enclosed:
+                    self.enclosed_m3 = self.obstacle_grid.fill_enclosed(
+                        keep_points=scene.object_center[None]
+                    )
         self._vertex_subsets(s.hand_match_vertices, s.wrist_weight)
 
     def _vertex_subsets(self, hand_count: int, wrist_weight: float) -> None:
@@ -307,6 +322,10 @@ class GraspProblem:
         chain = rest_joints[[sk.joints[n] for n in ("shoulder.L", "elbow.L", "wrist.L")]]
         arm_m = float(np.linalg.norm(np.diff(chain, axis=0), axis=1).sum())
         self.free_arm_drop_m = self.cfg.search.free_arm_drop * arm_m
+        # knees bend freely only as far as the object's height asks for
+        height = float(self.scene.object_center[2])
+        self.free_knee_rad = math.radians(free_knee_flexion_deg(height, posture.stoop_reach_m))
+        self._horizontal = torch.tensor([1.0, 1.0, 0.0])
 
     # ---------------------------------------------------------------- candidates
     @property
@@ -353,12 +372,15 @@ class GraspProblem:
             feet_only = ~(touching & ~feet).any(1)
             flat = flat_feet_loss(heel_z, feet_only)
         torques = gravity_torques(centres, joints, self.effort_weights, self.effort_joints)
+        j = {n: joints[:, sk.joints[n]] for n in ("shoulder.L", "elbow.L", "wrist.L")}
+        legs = [[sk.joints[f"{n}.{s}"] for s in "LR"] for n in ("hip", "knee", "ankle")]
+        lateral = joints[:, legs[0][0]] - joints[:, legs[0][1]]  # hips, right to left
+        lateral = torch.nn.functional.normalize(lateral * self._horizontal.to(lateral), dim=-1)
+        max_out = math.radians(self.cfg.search.free_arm_out_deg)
         return {
-            "free_arm": free_arm_loss(
-                joints[:, sk.joints["wrist.L"]],
-                joints[:, sk.joints["shoulder.L"]],
-                self.free_arm_drop_m,
-            ),
+            "free_arm": free_arm_loss(j["wrist.L"], j["shoulder.L"], self.free_arm_drop_m),
+            "free_arm_out": free_arm_out_loss(j["shoulder.L"], j["elbow.L"], lateral, max_out),
+            "crouch": crouch_loss(*(joints[:, ids] for ids in legs), self.free_knee_rad),
             # every vertex of the final bodies may touch; of the subset, the floor candidates
             "balance": balance_loss(verts if full else verts[:, self.floor_candidates], com),
             "flat_feet": flat,

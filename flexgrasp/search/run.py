@@ -95,6 +95,7 @@ def grasp(
 
     reason = check_surroundings(scene, obstacle_sd)
     info["timings"]["prepare_s"] = round(time.perf_counter() - t0, 3)
+    info["enclosed_pockets_m3"] = round(problem.enclosed_m3, 4)
     if reason is not None:
         return _infeasible(scene, reason, info)
     t1 = time.perf_counter()
