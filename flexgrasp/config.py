@@ -216,7 +216,7 @@ class SearchConfig:
     # knee flexion (per radian, each knee) beyond what the object's height needs: 30 deg at
     # or above the stoop reach, 3 deg more per cm below (posture.free_knee_flexion_deg);
     # needless squats and lunges at table height were the raters' first complaint
-    w_crouch: float = 0.5
+    w_crouch: float = 0.25
     wrist_weight: float = 3.0
     # finishing (not in the paper; flexgrasp/search/finishing.py, docs/method.md
     # "Finishing"): after the search, Adam steps on the kept humans' right-arm joints bring

@@ -43,7 +43,7 @@ from flexgrasp.models import load_body_model
 from flexgrasp.pool import WorkerPool
 from flexgrasp.posture import POSTURE_METRIC_KEYS, aggregate_posture
 from flexgrasp.search import Models, grasp
-from flexgrasp.viz.preview import scene_items
+from flexgrasp.viz.preview import scene_items, view_azimuth
 from flexgrasp.viz.render import MeshItem, contact_sheet
 
 SIGMAS_MM = (0.5, 1.0, 2.0, 5.0)
@@ -305,14 +305,17 @@ def instance_sheet(
     """One tile per instance: the receptacle (see-through), the object (orange) and one human,
     the best (``sample="best"``) or a random kept one (``"random"``, seeded by the key);
     titled with the key, the hand residual and the posture flags that failed."""
-    tiles, titles = [], []
+    tiles, titles, azimuths = [], [], []
     for key in keys[:max_tiles]:
         with np.load(rows_dir / f"{key}.npz") as data:
             human = data[sample].astype(np.float32) if sample in data.files else None
             rank = int(data[f"{sample}_rank"]) if f"{sample}_rank" in data.files else 0
-        items = scene_items(bench.scene(key), obstacle_alpha=0.3)
+        scene = bench.scene(key)
+        items = scene_items(scene, obstacle_alpha=0.3)
         if human is not None:
             items.append(MeshItem(human, faces, (0.3, 0.55, 0.85)))
+        # each tile seen from beside its human (the vertices' mean stands in for the pelvis)
+        azimuths.append(-40.0 if human is None else view_azimuth(scene, human[:, :2].mean(0)))
         row = json.loads((rows_dir / f"{key}.json").read_text())
         samples = row.get("sample_metrics") or [{}]
         m = samples[min(rank, len(samples) - 1)]
@@ -336,7 +339,7 @@ def instance_sheet(
     if not tiles:
         return None
     return contact_sheet(
-        tiles, path, columns=8, titles=titles, tile_px=220, azimuth_deg=-40, elevation_deg=20
+        tiles, path, columns=8, titles=titles, tile_px=220, azimuth_deg=azimuths, elevation_deg=20
     )
 
 

@@ -28,13 +28,16 @@ def scene_items(scene: Scene, obstacle_alpha: float = 0.35) -> list[MeshItem]:
     return items
 
 
-def _view_azimuth(scene: Scene, pelvis_xy: np.ndarray) -> float:
-    """Look from beside the humans (70 deg off the line from the object to their mean pelvis):
-    from behind them the body hides the hand, from the object's side furniture does."""
+def view_azimuth(scene: Scene, pelvis_xy: np.ndarray) -> float:
+    """The azimuth (degrees, :func:`~.render.view_rotation`) that looks at the humans from
+    their side and a little ahead (120 deg round from behind them, about the object; pelvis_xy
+    (K, 2)). From behind, the body hides the hand; from the object's side, the see-through
+    furniture is drawn over the body and makes it look inside (raters said so of bodies that
+    stood beside it); at 70 deg most views were still from behind."""
     c = scene.object_center
-    d = pelvis_xy.mean(0) - c[:2]
+    d = np.asarray(pelvis_xy).reshape(-1, 2).mean(0) - c[:2]
     # view_rotation's azimuth 0 looks from -y towards +y
-    return float(np.degrees(np.arctan2(d[0], -d[1]))) + 70.0
+    return float(np.degrees(np.arctan2(d[0], -d[1]))) + 120.0
 
 
 def preview_image(
@@ -51,7 +54,7 @@ def preview_image(
     the humans, pelvis_xy (K, 2) (where the view comes from), one title per sample."""
     k = len(vertices)
     colors = distinct_colors(max(k, 1))
-    az = _view_azimuth(scene, pelvis_xy)
+    az = view_azimuth(scene, pelvis_xy)
     allv = np.concatenate(
         [vertices[: max(together, alone)].reshape(-1, 3), np.asarray(scene.object_mesh.vertices)]
     )

@@ -126,11 +126,13 @@ def contact_sheet(
     columns: int = 8,
     titles: list[str] | None = None,
     tile_px: int = 240,
-    azimuth_deg: float = 30.0,
+    azimuth_deg: float | list[float] = 30.0,
     elevation_deg: float = 15.0,
     floor: bool = True,
 ) -> Path:
-    """One tile per list of meshes, written as a PNG grid (``floor``: draw the z = 0 plane)."""
+    """One tile per list of meshes, written as a PNG grid (``floor``: draw the z = 0 plane);
+    ``azimuth_deg``: one view for all tiles, or one per tile."""
+    azimuths = azimuth_deg if isinstance(azimuth_deg, list) else [azimuth_deg] * len(tiles)
     rows = int(np.ceil(len(tiles) / columns))
     dpi = 100
     fig, axes = plt.subplots(
@@ -142,7 +144,7 @@ def contact_sheet(
     )
     for k, ax in enumerate(axes.ravel()):
         if k < len(tiles):
-            draw_meshes(ax, tiles[k], azimuth_deg, elevation_deg, floor=floor)
+            draw_meshes(ax, tiles[k], azimuths[k], elevation_deg, floor=floor)
             if titles:
                 ax.set_title(titles[k], fontsize=7)
         else:
