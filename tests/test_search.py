@@ -444,7 +444,9 @@ def test_the_free_arm_and_balance_terms_lower_their_measures(posture_runs, ablat
     assert off.info["ablation"] == ablation
 
 
-@pytest.mark.parametrize("term", ["free_arm", "balance", "flat_feet", "effort"])
+@pytest.mark.parametrize(
+    "term", ["free_arm", "free_arm_out", "balance", "flat_feet", "effort", "crouch"]
+)
 def test_each_posture_term_pulls_the_pose_towards_less_of_it(models, demo_scene, term):
     # the smaller terms barely move a 24-iteration search; their gradient must still point the
     # pose latents to less of the measure: a step against it lowers it
@@ -476,12 +478,15 @@ def test_each_posture_term_pulls_the_pose_towards_less_of_it(models, demo_scene,
 
 
 def test_posture_terms_are_cheap_to_switch_off(models, demo_scene):
-    from flexgrasp.search.problem import GraspProblem
+    from flexgrasp.search.problem import POSTURE_TERMS, GraspProblem
 
     on = GraspProblem(demo_scene, models, small())
     off = GraspProblem(demo_scene, models, small("search.ablation=no_posture"))
-    assert all(off.weights[t] == 0 for t in ("free_arm", "balance", "flat_feet", "effort"))
-    assert all(on.weights[t] > 0 for t in ("free_arm", "balance", "flat_feet", "effort"))
+    assert len(POSTURE_TERMS) == 6
+    assert all(off.weights[t] == 0 for t in POSTURE_TERMS)
+    assert all(on.weights[t] > 0 for t in POSTURE_TERMS)
+    crouch = GraspProblem(demo_scene, models, small("search.ablation=no_crouch"))
+    assert crouch.weights["crouch"] == 0 and crouch.weights["balance"] > 0
     # without the flat-feet term the search reads the paper's vertex subset
     assert len(off.search_ids) < len(on.search_ids)
 
