@@ -93,6 +93,11 @@ class ObjectSet(StrEnum):
     all = "all"
 
 
+class HandSide(StrEnum):
+    right = "right"
+    left = "left"
+
+
 class Split(StrEnum):
     val = "val"
     test = "test"
@@ -795,6 +800,11 @@ def eval_grasp_prior_cmd(
     seed: int = typer.Option(0, help="Random seed of rolls and latents."),
     prior: Path | None = typer.Option(None, help="Grasp prior file (default: shipped)."),
     hold: bool = typer.Option(True, help="Run the MuJoCo hold test."),
+    hand: HandSide = typer.Option(
+        HandSide.right,
+        help="right (the prior), or left: its mirror image (reflect the "
+        "object, decode, reflect back).",
+    ),
 ) -> None:
     """Contact, penetration, thumb opposition, direction error, diversity and hold rate of
     the grasp prior on the held-out GRAB objects."""
@@ -803,7 +813,9 @@ def eval_grasp_prior_cmd(
     from flexgrasp.priors.grabnet import load_grasp_prior
 
     model = load_grasp_prior(prior or GRASP_PRIOR_FILE, AnnyHand())
-    metrics = evaluate_grasp_prior(model, out, directions=directions, seed=seed, hold=hold)
+    metrics = evaluate_grasp_prior(
+        model, out, directions=directions, seed=seed, hold=hold, hand_side=hand.value
+    )
     console.print_json(json.dumps({k: v for k, v in metrics.items() if k != "per_object"}))
     console.print(f"wrote {out / 'metrics.json'} and {out / 'grasps.png'}")
 

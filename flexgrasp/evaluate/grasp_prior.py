@@ -27,7 +27,9 @@ from flexgrasp.geometry.rotations import approach_frames
 from flexgrasp.geometry.sampling import fibonacci_sphere
 from flexgrasp.geometry.sdf import ExactSDF
 from flexgrasp.models.hand_regions import PALM_NORMAL_WRIST, HandRegions
+from flexgrasp.models.mirror import MIRROR
 from flexgrasp.physics import hold_test
+from flexgrasp.priors.mirror import MirroredGraspPrior
 from flexgrasp.viz.render import MeshItem, contact_sheet
 
 
@@ -55,14 +57,26 @@ def evaluate_grasp_prior(
     seed: int = 0,
     contact_m: float = 0.002,
     hold: bool = True,
+    hand_side: str = "right",
 ) -> dict:
-    """Write ``metrics.json`` (and per-object figures) and ``grasps.png`` to ``out_dir``."""
+    """Write ``metrics.json`` (and per-object figures) and ``grasps.png`` to ``out_dir``.
+
+    hand_side: "right" (the prior itself) or "left" (its mirror image,
+    :class:`~flexgrasp.priors.mirror.MirroredGraspPrior`)."""
+    if hand_side not in ("right", "left"):
+        raise ValueError(f"hand_side must be 'right' or 'left', got {hand_side!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     objects = objects or list(HELD_OUT_OBJECTS)
+    palm_normal = PALM_NORMAL_WRIST
+    right_hand = prior.hand
+    if hand_side == "left":
+        prior = MirroredGraspPrior(prior)
+        palm_normal = torch.as_tensor(MIRROR, dtype=torch.float32) @ PALM_NORMAL_WRIST
     hand = prior.hand
-    regions = HandRegions(hand)
-    parts = hand.layer.skin_weights.argmax(1).numpy()
+    # vertex ids of the regions are the same on the mirror image (the right hand finds them)
+    regions = HandRegions(right_hand)
+    parts = right_hand.layer.skin_weights.argmax(1).numpy()
     gen = torch.Generator().manual_seed(seed)
     rows, tiles, titles, per_object = [], [], [], {}
     for name in objects:
@@ -77,7 +91,7 @@ def evaluate_grasp_prior(
         verts = g.vertices.numpy()
         sd = sdf.query(verts.reshape(-1, 3))[0].reshape(directions, -1)
         pads = np.stack([np.abs(sd[:, r.numpy()]).min(1) for r in regions.tips], 1)
-        palm = (g.global_orient @ PALM_NORMAL_WRIST).numpy()
+        palm = (g.global_orient @ palm_normal).numpy()
         err = np.degrees(np.arccos(np.clip((-palm * d.numpy()).sum(-1), -1, 1)))
         pieces = [p.vertices for p in contact_pieces(name)]
         obj_v, obj_f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
@@ -132,6 +146,7 @@ def evaluate_grasp_prior(
         "diversity_cm": float(np.mean([o["diversity_cm"] for o in per_object.values()])),
         "hold_rate": float(np.mean([r["held"] for r in rows])) if hold else None,
         "objects": objects,
+        "hand": hand_side,
         "directions": directions,
         "contact_m": contact_m,
         "seed": seed,

@@ -29,6 +29,7 @@ from flexgrasp.models.base import (
     Skeleton,
 )
 from flexgrasp.models.joint_limits import JointLimits
+from flexgrasp.models.mirror import MIRROR, mirror_name
 from flexgrasp.models.vertex_sets import (
     head_gaze_points,
     heel_vertices,
@@ -345,6 +346,8 @@ class AnnyBody(BodyModel):
         self.register_buffer(
             "_hand_idx", self.layer.bone_index(self.hand_joint_names), persistent=False
         )
+        left = [mirror_name(n) for n in self.hand_joint_names]
+        self.register_buffer("_left_hand_idx", self.layer.bone_index(left), persistent=False)
         self._wrist = self.layer.bone_labels.index("wrist.R")
         self.limits = JointLimits.for_anny(self.body_joint_names)
         self.hand_limits = JointLimits.for_anny(self.hand_joint_names)
@@ -360,7 +363,13 @@ class AnnyBody(BodyModel):
         return self.layer.rest_vertices.shape[0]
 
     def forward(
-        self, body_pose, global_orient=None, transl=None, right_hand_pose=None, vertex_ids=None
+        self,
+        body_pose,
+        global_orient=None,
+        transl=None,
+        right_hand_pose=None,
+        vertex_ids=None,
+        left_hand_pose=None,
     ) -> ModelOutput:
         batch = body_pose.shape[0]
         if body_pose.shape[1:] != (self.num_body_joints, 3):
@@ -370,6 +379,8 @@ class AnnyBody(BodyModel):
         rot = {self._body_idx: as_rotmat(body_pose, 3)}
         if right_hand_pose is not None:
             rot[self._hand_idx] = as_rotmat(right_hand_pose, 3)
+        if left_hand_pose is not None:
+            rot[self._left_hand_idx] = as_rotmat(left_hand_pose, 3)
         world = None
         if global_orient is not None or transl is not None:
 
@@ -384,6 +395,17 @@ class AnnyBody(BodyModel):
 
     def right_wrist_frame(self, output: ModelOutput):
         return output.joint_frames[:, self._wrist], output.joints[:, self._wrist]
+
+    def mirror_frames(self, names: list[str]) -> torch.Tensor:
+        # the neck bones' rest frames are rolled 1-4 deg off the mirror (models/mirror.py)
+        layer = self.layer
+        with torch.no_grad():
+            eye = torch.eye(3).expand(1, len(layer.bone_labels), 3, 3).to(layer.rest_vertices)
+            rest = layer.kinematics(eye)[0][0].double()
+        bones = layer.bone_index(list(names))
+        partners = layer.bone_index([mirror_name(n) for n in names])
+        m = torch.tensor(MIRROR, dtype=torch.float64)
+        return (rest[partners].transpose(1, 2) @ m @ rest[bones]).float()
 
     def shape_summary(self) -> dict:
         from flexgrasp.models.body_shape import measure  # anny's own anthropometry

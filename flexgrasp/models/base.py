@@ -238,6 +238,7 @@ class BodyModel(MeshModel):
         transl: torch.Tensor | None = None,
         right_hand_pose: torch.Tensor | None = None,
         vertex_ids: torch.Tensor | None = None,
+        left_hand_pose: torch.Tensor | None = None,
     ) -> ModelOutput:
         """Pose the body.
 
@@ -246,9 +247,17 @@ class BodyModel(MeshModel):
         transl: (B, 3) world root position (metres); zero when None.
         right_hand_pose: (B, Jh, 3) finger pose (or (B, Jh, 3, 3)), shared 1:1 with the paired
             hand model.
+        left_hand_pose: the same for the left hand, in the mirror-image joints
+            (``models/mirror.py``: a right pose p mirrors to (p_x, -p_y, -p_z)); rest when None.
         vertex_ids: optional (K,) subset of vertices to evaluate; the shape is baked once,
             so this costs kinematics plus skinning of K vertices only.
         """
+
+    def mirror_frames(self, names: list[str]) -> torch.Tensor | None:
+        """(J, 3, 3) for the joints ``names``: each partner's rest frame mirrored into the
+        joint's own (``models/mirror.py``); None where the frames are exact mirror images
+        (the mirror then maps axis-angle (x, y, z) to (x, -y, -z))."""
+        return None
 
     def native_parameters(
         self,

@@ -94,6 +94,13 @@ class JointLimits:
             upper=torch.tensor(lim[:, :, 1], dtype=torch.float32),
         )
 
+    def mirrored(self, names: list[str]) -> JointLimits:
+        """The limits of the mirror-image joints ``names`` (in this order): the same x
+        range, the y and z ranges negated (``models/mirror.py``'s rule, as anny's left side)."""
+        flip = self.lower.new_tensor([1.0, -1.0, -1.0])
+        lo, hi = self.lower * flip, self.upper * flip
+        return JointLimits(list(names), torch.minimum(lo, hi), torch.maximum(lo, hi))
+
     def to(self, device: torch.device | str) -> JointLimits:
         return JointLimits(self.names, self.lower.to(device), self.upper.to(device))
 

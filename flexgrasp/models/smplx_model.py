@@ -233,7 +233,13 @@ class SmplxBody(BodyModel):
         return int(self.v_shaped.shape[0])
 
     def forward(
-        self, body_pose, global_orient=None, transl=None, right_hand_pose=None, vertex_ids=None
+        self,
+        body_pose,
+        global_orient=None,
+        transl=None,
+        right_hand_pose=None,
+        vertex_ids=None,
+        left_hand_pose=None,
     ) -> ModelOutput:
         b, dev, dt = body_pose.shape[0], body_pose.device, self.v_shaped.dtype
         if body_pose.shape[1:] != (21, 3) and body_pose.shape[1:] != (21, 3, 3):
@@ -243,6 +249,8 @@ class SmplxBody(BodyModel):
         rot[:, 1:22] = as_rotmat(body_pose, 3).to(dt)
         if right_hand_pose is not None:
             rot[:, 40:55] = as_rotmat(right_hand_pose, 3).to(dt)
+        if left_hand_pose is not None:
+            rot[:, 25:40] = as_rotmat(left_hand_pose, 3).to(dt)
         ids = slice(None) if vertex_ids is None else torch.as_tensor(vertex_ids, device=dev)
         pose_feature = (rot[:, 1:] - eye).reshape(b, -1)
         posed = self.v_shaped[ids] + torch.einsum(
