@@ -23,7 +23,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-from flexgrasp.config import Ablation, Config, Preset, SearchMethod
+from flexgrasp.config import Ablation, Config, Hand, Preset, SearchMethod
 from flexgrasp.data import DEMO_SCENE, GRASP_PRIOR_FILE
 from flexgrasp.errors import ConfigError, FlexgraspError
 from flexgrasp.version import __version__
@@ -115,6 +115,7 @@ class SearchOptions:
     seed: int | None = None
     method: SearchMethod | None = None
     ablation: Ablation | None = None
+    hand: Hand | None = None
     device: Device | None = None
     config: Path | None = None
     set_: list[str] = field(default_factory=list)
@@ -135,6 +136,7 @@ class SearchOptions:
             "search.seed": self.seed,
             "search.method": self.method,
             "search.ablation": self.ablation,
+            "search.hand": self.hand,
             "models.device": self.device,
         }
         for key, value in named.items():
@@ -181,6 +183,11 @@ _SEARCH_OPTIONS = {
     "seed": typer.Option(None, "--seed", help="Random seed (default 0)."),
     "method": typer.Option(None, "--method", help="Search method (default flex)."),
     "ablation": typer.Option(None, "--ablation", help="Leave a part out (default none)."),
+    "hand": typer.Option(
+        None,
+        "--hand",
+        help="The grasping hand: right or left (default: the scene's hand:, else right).",
+    ),
     "device": typer.Option(None, "--device", help="cpu (default) or cuda."),
     "config": typer.Option(None, "--config", help="YAML configuration file."),
     "set_": typer.Option([], "--set", help="Override, e.g. --set search.w_gaze=0.1."),

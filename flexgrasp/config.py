@@ -78,11 +78,20 @@ class Ablation(StrEnum):
     paper = "paper"
 
 
+class Hand(StrEnum):
+    """The grasping hand: right (the paper's), or left (the mirror image of a right-hand
+    search, ``models/mirror.py``)."""
+
+    right = "right"
+    left = "left"
+
+
 #: dotted key -> the choices it accepts
 CHOICES: dict[str, type[StrEnum]] = {
     "models.backend": Backend,
     "search.method": SearchMethod,
     "search.ablation": Ablation,
+    "search.hand": Hand,
 }
 
 
@@ -175,6 +184,8 @@ class SearchConfig:
     # none | no_grasp_opt (alpha, w frozen at their start) | no_pose_opt (v frozen) |
     # no_obstacle (obstacle weight 0) | no_pose_ground (pitch and roll searched freely)
     ablation: str = "none"
+    # the grasping hand: right | left; None: the scene file's ``hand``, else right
+    hand: str | None = None
     latents: int = 500  # N
     iters: int = 500
     keep: int = 16  # best samples returned

@@ -2,9 +2,10 @@
 and the output folder they are written to::
 
     DIR/result.npz     per sample (K first): body_pose, global_orient, transl,
-                       right_hand_pose, vertices, joints, hand_vertices, grasp_orient,
-                       grasp_transl, alpha, pose_latent, grasp_latent, loss_<term>,
-                       loss_total (orientations axis-angle, radians); faces,
+                       right_hand_pose, left_hand_pose (the free hand's at rest),
+                       vertices, joints, hand_vertices, grasp_orient, grasp_transl,
+                       alpha, pose_latent, grasp_latent, loss_<term>, loss_total
+                       (orientations axis-angle, radians); faces,
                        hand_faces, object_vertices, object_faces, obstacle_vertices,
                        obstacle_faces (all obstacles as one mesh, when there are any)
     DIR/result.json    schema version, conventions (units, up axis, frame, backend, body
@@ -38,6 +39,7 @@ ARRAY_KEYS = (
     "global_orient",
     "transl",
     "right_hand_pose",
+    "left_hand_pose",
     "vertices",
     "joints",
     "hand_vertices",

@@ -92,11 +92,30 @@ class Scene:
     #: the body's shape the scene asks for, as the configuration's ``body`` section (keys
     #: age_years, height_m, weight_kg, gender); the configuration's own values win
     body: dict[str, float] = field(default_factory=dict)
+    #: the grasping hand the scene asks for ("right" or "left"; None: the configuration's
+    #: ``search.hand``, else right); the configuration's own value wins
+    hand: str | None = None
 
     @property
     def object_center(self) -> np.ndarray:
         """(3,) the object's bounding-box centre (metres)."""
         return self.object_mesh.bounds.mean(0)
+
+    def mirrored(self, plane_x: float) -> Scene:
+        """The scene reflected about the vertical plane x = ``plane_x`` (metres): the world in
+        which a left-hand grasp is a right-hand one (``models/mirror.py``)."""
+
+        def reflect(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+            v = np.array(mesh.vertices, dtype=np.float64)
+            v[:, 0] = 2.0 * plane_x - v[:, 0]
+            return trimesh.Trimesh(v, np.asarray(mesh.faces)[:, ::-1], process=False)
+
+        return dataclasses.replace(
+            self,
+            object_mesh=reflect(self.object_mesh),
+            obstacles=[reflect(o) for o in self.obstacles],
+            name=f"{self.name} (mirrored)",
+        )
 
     def obstacle_mesh(self) -> trimesh.Trimesh | None:
         """All obstacles as one mesh (None without obstacles)."""
@@ -107,7 +126,9 @@ class Scene:
 
 #: the keys of an object or obstacle entry, and of the file's top level
 ENTRY_KEYS = ("mesh", "grab", "box", "scene_node", "position", "rotation_deg", "rotation_matrix")
-TOP_KEYS = ("name", "units", "scene_file", "up", "object", "obstacles", "body")
+TOP_KEYS = ("name", "units", "scene_file", "up", "object", "obstacles", "body", "hand")
+#: the grasping hands a scene may ask for
+HANDS = ("right", "left")
 
 
 def _unknown_keys(given, known: tuple[str, ...], where: str) -> None:
@@ -318,7 +339,18 @@ def scene_from_dict(data: dict, base: Path | None = None, source: str = "<scene>
     if not isinstance(name, (str, int, float)) or len(str(name)) > 200:
         raise SceneError(f"{source}: 'name' must be a short text, got {short_repr(name)}")
     body = _body_entry(data.get("body"), source)
-    scene = Scene(obj, obstacles, name=str(name), source=source, object_name=object_name, body=body)
+    hand = data.get("hand")
+    if hand is not None and hand not in HANDS:
+        raise SceneError(f"{source}: 'hand' must be one of {list(HANDS)}, got {short_repr(hand)}")
+    scene = Scene(
+        obj,
+        obstacles,
+        name=str(name),
+        source=source,
+        object_name=object_name,
+        body=body,
+        hand=hand,
+    )
     return validate_scene(scene, where=source)
 
 

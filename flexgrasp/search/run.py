@@ -17,6 +17,7 @@ import roma
 import torch
 
 from flexgrasp.config import BodyConfig, Config, SearchConfig
+from flexgrasp.errors import ConfigError
 from flexgrasp.metrics import aggregate, instance_metrics, pairwise_diversity_cm
 from flexgrasp.models.body_shape import sample_population
 from flexgrasp.posture import PostureModel, aggregate_posture, posture_measures
@@ -33,6 +34,7 @@ from flexgrasp.scene import (
 from flexgrasp.search.baselines import cmaes_search, ranking_search
 from flexgrasp.search.finishing import finish
 from flexgrasp.search.flex import flex_search
+from flexgrasp.search.hands import mirror_result
 from flexgrasp.search.outcome import Progress, SearchOutcome
 from flexgrasp.search.problem import LOSS_TERMS, GraspProblem, Models
 
@@ -65,6 +67,8 @@ def grasp(
     cfg.check()
     scene = validate_scene(scene if isinstance(scene, Scene) else load_scene(scene))
     cfg = with_scene_body(cfg, scene)
+    if (cfg.search.hand or scene.hand) == "left":
+        return _grasp_left(scene, cfg, models, progress)
     if cfg.body.population:
         return _grasp_population(scene, cfg, progress)
     s = cfg.search
@@ -72,6 +76,7 @@ def grasp(
         "method": s.method,
         "ablation": s.ablation,
         "seed": s.seed,
+        "hand": "right",
         "config": cfg.to_dict(),
         "timings": {},
     }
@@ -107,6 +112,26 @@ def grasp(
     info["timings"]["total_s"] = round(time.perf_counter() - t0, 3)
     result.metrics["seconds_per_instance"] = info["timings"]["total_s"]
     return result
+
+
+def _grasp_left(
+    scene: Scene, cfg: Config, models: Models | None, progress: Progress | None
+) -> Result:
+    """The right-hand search in the scene mirrored about the object's centre plane x = c,
+    reflected back (:mod:`.hands`)."""
+    if cfg.models.backend != "anny":
+        raise ConfigError(
+            "search.hand=left needs the anny backend for now (its mirror is checked; "
+            "SMPL-X's native parameters have no left hand here yet): use models.backend=anny"
+        )
+    if cfg.body.population:
+        raise ConfigError("search.hand=left with body.population is not supported yet")
+    plane = float(scene.object_center[0])
+    inner = Config.from_dict(cfg.to_dict())
+    inner.set("search.hand", "right", "the left hand's mirrored search")
+    models = models or Models.load(inner)
+    result = grasp(scene.mirrored(plane), inner, models=models, progress=progress)
+    return mirror_result(result, scene, models.body, plane)
 
 
 def _grasp_population(scene: Scene, cfg: Config, progress: Progress | None) -> Result:
@@ -256,6 +281,7 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
     for row, pose_row in zip(rows, posture, strict=True):
         row.update(pose_row)
         row["feasible"] = bool(row["hand_match_mm"] <= s.max_hand_residual_mm)
+        row["hand"] = "right"
     agg.update(aggregate_posture(posture))
     # every orientation axis-angle (radians), as body_pose and right_hand_pose
     arrays = {
@@ -263,6 +289,7 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
         "global_orient": roma.rotmat_to_rotvec(ev.global_orient),
         "transl": ev.transl,
         "right_hand_pose": ev.hand_pose,
+        "left_hand_pose": torch.zeros_like(ev.hand_pose),  # the free hand at rest
         "vertices": ev.vertices,
         "hand_vertices": ev.grasp_vertices,
         "grasp_orient": roma.rotmat_to_rotvec(ev.grasp_orient),

@@ -43,6 +43,8 @@ def _posed_frames(body: BodyModel, arrays: dict, k: int) -> np.ndarray:
             global_orient=t("global_orient"),  # axis-angle, or a matrix (schema 1)
             right_hand_pose=t("right_hand_pose"),
             transl=t("transl"),
+            # results before the left hand existed have no left_hand_pose
+            left_hand_pose=t("left_hand_pose") if "left_hand_pose" in arrays else None,
         )
     frames = np.tile(np.eye(4), (out.joints.shape[1], 1, 1))
     frames[:, :3, :3] = out.joint_frames[0].double().numpy()

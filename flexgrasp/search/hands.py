@@ -1,0 +1,66 @@
+"""The grasping hand: a left-hand result is the mirror image of a right-hand search.
+
+``search.hand`` (or a scene's ``hand:``) = left runs the paper's right-hand search in the scene
+reflected about the vertical plane through the object's centre (``Scene.mirrored``), then
+reflects the kept humans back (:func:`mirror_result`): body pose, orientation and position by
+``models/mirror.py``'s rules, the fingers onto the left hand, the grasp prior's hand, its wrist
+and approach. The metrics and posture measures are those measured in the mirrored scene
+(every one of them is unchanged by a reflection; the free arm measured there is the right arm
+here). The vertices are posed again from the mirrored parameters, so meshes, viewer and
+rigged exports agree; they lie within ~1.4 mm of the measured bodies' mirror image (anny's
+rest mesh is symmetric to 0.3 mm, its joint heads to 2 mm).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from flexgrasp.models import BodyModel
+from flexgrasp.models.mirror import mirror_faces, mirror_points, mirror_pose, mirror_rotvec
+from flexgrasp.result import Result
+from flexgrasp.scene import Scene
+
+
+def mirror_result(result: Result, scene: Scene, body: BodyModel, plane_x: float) -> Result:
+    """A right-hand result found in ``scene.mirrored(plane_x)`` -> the left-hand result in
+    ``scene`` (a new :class:`Result`; ``result`` is left as it was)."""
+    arrays = dict(result.arrays)
+    if len(result):
+
+        def t(key: str) -> torch.Tensor:
+            return torch.as_tensor(arrays[key], dtype=torch.float32)
+
+        names = list(body.body_joint_names)
+        pose = mirror_pose(t("body_pose"), names, body.mirror_frames(names))
+        orient = mirror_rotvec(t("global_orient"))
+        transl = mirror_points(t("transl"), plane_x)
+        fingers = mirror_rotvec(t("right_hand_pose"))
+        with torch.no_grad():
+            posed = body(pose, global_orient=orient, transl=transl, left_hand_pose=fingers)
+        new = {
+            "body_pose": pose,
+            "global_orient": orient,
+            "transl": transl,
+            "left_hand_pose": fingers,
+            "right_hand_pose": torch.zeros_like(fingers),  # the free hand at rest
+            "vertices": posed.vertices,
+            "joints": posed.joints,
+            "hand_vertices": mirror_points(t("hand_vertices"), plane_x),
+            "grasp_orient": mirror_rotvec(t("grasp_orient")),
+            "grasp_transl": mirror_points(t("grasp_transl"), plane_x),
+            "alpha": mirror_rotvec(t("alpha")),
+        }
+        arrays.update({k: v.numpy().astype(np.float32) for k, v in new.items()})
+    samples = [{**row, "hand": "left"} for row in result.sample_metrics]
+    info = {**result.info, "hand": "left", "mirror_plane_x": float(plane_x)}
+    return dataclasses.replace(
+        result,
+        scene=scene,
+        hand_faces=mirror_faces(result.hand_faces),
+        arrays=arrays,
+        sample_metrics=samples,
+        info=info,
+    )
