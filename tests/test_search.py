@@ -500,6 +500,9 @@ def test_scene_entries_name_a_misspelled_key_and_bad_rotations():
         scene_from_dict(bad)
     with pytest.raises(SceneError, match="'obstacle'.*did you mean 'obstacles'"):
         scene_from_dict({**base, "obstacle": []})
+    with pytest.raises(SceneError, match="'hand' must be one of"):
+        scene_from_dict({**base, "hand": "middle"})
+    assert scene_from_dict({**base, "hand": "left"}).hand == "left"
     mirror = {"box": [1, 1, 1], "rotation_matrix": [[-1, 0, 0], [0, 1, 0], [0, 0, 1]]}
     with pytest.raises(SceneError, match="determinant"):
         scene_from_dict({**base, "obstacles": [mirror]})
@@ -510,3 +513,42 @@ def test_scene_entries_name_a_misspelled_key_and_bad_rotations():
     with pytest.raises(SceneError, match="3 rows of 3 numbers"):
         scene_from_dict({**base, "obstacles": [words]})
     assert len(scene_from_dict({**base, "obstacles": [{"box": [1, 1, 1]}]}).obstacles) == 1
+
+
+def test_a_left_hand_grasps_a_mug_on_the_bodys_left(models):
+    """hand: left is the right-hand search in the mirrored scene, reflected back: the left
+    hand holds the mug, the right hangs free, and the body's left hand lies on the grasp."""
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    from flexgrasp.data.objects import load_object
+    from flexgrasp.models.mirror import mirror_points
+    from flexgrasp.scene import Scene
+
+    mug = load_object("mug")
+    mug.apply_translation([0.0, 0.0, 1.0])
+    shelf = trimesh.creation.box((0.6, 0.4, 0.04))
+    shelf.apply_translation([0.0, 0.0, 1.0 - mug.extents[2] / 2 - 0.02])
+    scene = Scene(mug, [shelf], name="left mug", hand="left")
+    result = grasp(scene, small("search.keep=4", "search.latents=24"), models=models)
+    assert result.info["hand"] == "left" and all(m["hand"] == "left" for m in result.sample_metrics)
+    assert result.scene is scene
+    body, sk = models.body, models.body.skeleton
+    joints, c = result.arrays["joints"], scene.object_center
+    left = np.linalg.norm(joints[:, sk.joints["wrist.L"]] - c, axis=1)
+    right = np.linalg.norm(joints[:, sk.joints["wrist.R"]] - c, axis=1)
+    assert (left < 0.25).all() and (right > left + 0.2).all()
+    assert np.abs(result.arrays["right_hand_pose"]).max() == 0  # the free hand at rest
+    assert np.abs(result.arrays["left_hand_pose"]).max() > 0
+    # the body's left hand (the mirror images of its right-hand vertices) on the grasp's hand,
+    # as far as the search measured in the mirrored scene
+    with torch.no_grad():
+        rest = body(torch.zeros(1, body.num_body_joints, 3)).vertices[0].numpy()
+    mirror_of = cKDTree(rest).query(mirror_points(rest))[1]
+    sets = body.vertex_sets
+    body_hand = result.arrays["vertices"][:, mirror_of[sets.right_hand]]
+    grasp_hand = result.arrays["hand_vertices"][:, sets.hand_vertex_ids]
+    gap_mm = np.linalg.norm(body_hand - grasp_hand, axis=-1).mean(1) * 1000
+    measured = np.array([m["hand_match_mm"] for m in result.sample_metrics])
+    assert np.allclose(gap_mm, measured, atol=3.0)
+    assert result.info["config"]["search"]["hand"] == "left"

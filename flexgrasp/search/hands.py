@@ -56,6 +56,9 @@ def mirror_result(result: Result, scene: Scene, body: BodyModel, plane_x: float)
         arrays.update({k: v.numpy().astype(np.float32) for k, v in new.items()})
     samples = [{**row, "hand": "left"} for row in result.sample_metrics]
     info = {**result.info, "hand": "left", "mirror_plane_x": float(plane_x)}
+    if "config" in info:  # the configuration asked for the left hand, not the inner search's
+        config = {**info["config"], "search": {**info["config"]["search"], "hand": "left"}}
+        info["config"] = config
     return dataclasses.replace(
         result,
         scene=scene,
