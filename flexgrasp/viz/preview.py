@@ -30,14 +30,15 @@ def scene_items(scene: Scene, obstacle_alpha: float = 0.35) -> list[MeshItem]:
 
 def view_azimuth(scene: Scene, pelvis_xy: np.ndarray) -> float:
     """The azimuth (degrees, :func:`~.render.view_rotation`) that looks at the humans from
-    their side and a little ahead (120 deg round from behind them, about the object; pelvis_xy
-    (K, 2)). From behind, the body hides the hand; from the object's side, the see-through
-    furniture is drawn over the body and makes it look inside (raters said so of bodies that
-    stood beside it); at 70 deg most views were still from behind."""
+    their side (90 deg round from behind them, about the object; pelvis_xy (K, 2)). From
+    behind, the body hides the hand; from the object's side, the see-through furniture is
+    drawn over the body and makes it look inside (raters said so of bodies that stood beside
+    it, seen from a fixed angle); at 70 deg most views were still from behind, at 120 deg the
+    demo's cupboard stood between the camera and the humans."""
     c = scene.object_center
     d = np.asarray(pelvis_xy).reshape(-1, 2).mean(0) - c[:2]
     # view_rotation's azimuth 0 looks from -y towards +y
-    return float(np.degrees(np.arctan2(d[0], -d[1]))) + 120.0
+    return float(np.degrees(np.arctan2(d[0], -d[1]))) + 90.0
 
 
 def preview_image(
