@@ -78,8 +78,11 @@ def test_reach_brings_the_body_hand_onto_the_grasp(searched):
     assert torch.equal(searched, before.total)  # what the search chose them by
     a, b = _apart_mm(before, problem.body), _apart_mm(after, problem.body)
     assert "reach_s" in timings
-    # closer on the whole; no hand much further (the obstacles may hold one back)
-    assert b.mean() < a.mean() - 1.0 and (b < a + 1.0).all(), (a, b)
+    # closer on the whole; no hand much further, but one the search left inside an obstacle,
+    # which the obstacle term pushes out, away from its (penetrating) grasp
+    hand_ids = problem.body.vertex_sets.right_hand
+    stuck = (problem.obstacle_sd(before.vertices[:, hand_ids]) < 0).any(1).numpy()
+    assert b.mean() < a.mean() - 1.0 and ((b < a + 1.0) | stuck).all(), (a, b, stuck)
     # only the right arm moved, by offsets of at most a few degrees per joint
     arm = problem.body.right_arm_joints
     others = np.setdiff1d(np.arange(problem.body.num_body_joints), arm)
