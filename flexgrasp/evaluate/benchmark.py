@@ -85,6 +85,8 @@ def run_label(cfg: Config) -> str:
     label = s.method if s.ablation == "none" else f"{s.method}-{s.ablation}"
     if s.method == "flex" and (s.latents, s.iters) != (500, 500):
         label += f" N={s.latents} it={s.iters}"
+    if s.hand == "left":
+        label += " left hand"
     return label
 
 
