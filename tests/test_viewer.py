@@ -309,3 +309,42 @@ def test_blender_poses_the_rigged_human(posed_result_dir, tmp_path):
     assert abs(found["max_z"] - saved[:, 2].max()) < 1e-3
     # the left forearm and hand move (by up to the forearm's length), the rest stays
     assert 0.05 < found["moved_max"] < 0.5 and 0.02 < found["moved_share"] < 0.3
+
+
+def test_a_rigged_left_hand_grasp_bends_the_left_fingers(anny_body, tmp_path):
+    """A left-hand result (fingers in left_hand_pose, the right hand at rest) skins to its
+    saved human: the export poses the left hand's fingers."""
+    from flexgrasp.config import Config
+    from flexgrasp.viewer.export import Z_UP_TO_Y_UP
+    from flexgrasp.viewer.rigged import export_rigged, skinned_vertices
+
+    gen = torch.Generator().manual_seed(3)
+    pose = torch.zeros(1, anny_body.num_body_joints, 3)
+    fingers = 0.4 * torch.rand(1, len(anny_body.hand_joint_names), 3, generator=gen)
+    with torch.no_grad():
+        out = anny_body(pose, left_hand_pose=fingers)
+        flat = anny_body(pose).vertices
+    assert (out.vertices - flat).norm(dim=-1).max() > 0.01  # the left fingers moved
+    arrays = {
+        "body_pose": pose.numpy(),
+        "global_orient": np.zeros((1, 3), np.float32),
+        "right_hand_pose": np.zeros((1, len(anny_body.hand_joint_names), 3), np.float32),
+        "left_hand_pose": fingers.numpy(),
+        "transl": np.zeros((1, 3), np.float32),
+        "vertices": out.vertices.numpy(),
+    }
+    scene = scene_from_dict({"object": {"box": [0.06, 0.06, 0.1], "position": [0.3, 0, 0.96]}})
+    result = Result(
+        scene=scene,
+        faces=anny_body.faces,
+        hand_faces=np.zeros((0, 3), np.int64),
+        arrays=arrays,
+        losses={"total": np.array([0.1])},
+        sample_metrics=[{"feasible": True, "hand": "left"}],
+        metrics={},
+        info={"config": Config().to_dict(), "hand": "left"},
+    )
+    result.save(tmp_path / "left", preview=False)
+    (path,) = export_rigged(tmp_path / "left", out_dir=tmp_path)
+    up = arrays["vertices"][0] @ Z_UP_TO_Y_UP[:3, :3].T
+    assert np.abs(skinned_vertices(path) - up).max() < 1e-3
