@@ -79,11 +79,12 @@ class Ablation(StrEnum):
 
 
 class Hand(StrEnum):
-    """The grasping hand: right (the paper's), or left (the mirror image of a right-hand
-    search, ``models/mirror.py``)."""
+    """The grasping hand: right (the paper's), left (the mirror image of a right-hand
+    search, ``models/mirror.py``), or auto (both searched at once, ranked together)."""
 
     right = "right"
     left = "left"
+    auto = "auto"
 
 
 #: dotted key -> the choices it accepts

@@ -159,3 +159,36 @@ def instance_metrics(
     agg = aggregate(rows)
     agg["div_samp_cm"] = pairwise_diversity_cm(human_vertices)
     return agg, rows
+
+
+#: |lateral offset| (cm) beyond which the object counts as on one side of a body
+SIDE_OFFSET_CM = 30.0
+
+
+def object_right_cm(
+    pelvis_xy: np.ndarray, right_axis_xy: np.ndarray, object_xy: np.ndarray
+) -> np.ndarray:
+    """How far the object lies to each body's right (cm; negative: to its left), on the floor
+    plane: pelvis_xy (B, 2), right_axis_xy (B, 2) the body's left-to-right direction (any
+    length), object_xy (2,)."""
+    axis = right_axis_xy / np.maximum(np.linalg.norm(right_axis_xy, axis=-1, keepdims=True), 1e-9)
+    return 100.0 * ((object_xy - pelvis_xy) * axis).sum(-1)
+
+
+def hand_choice(rows: Sequence[dict]) -> dict[str, float]:
+    """Which hand the samples grasp with: ``left_hand_pct`` of all, and ``side_hand_pct``, of
+    the samples whose object lay more than :data:`SIDE_OFFSET_CM` to one side of the body at
+    the start of its search (``start_object_right_cm``), the share grasping with the hand on
+    that side (NaN where none did). Rows without a hand count as right-handed."""
+    if not rows:
+        return {"left_hand_pct": math.nan, "side_hand_pct": math.nan}
+    left = [r.get("hand", "right") == "left" for r in rows]
+    sided = [
+        (r["start_object_right_cm"] < 0) == is_left
+        for r, is_left in zip(rows, left, strict=True)
+        if abs(r.get("start_object_right_cm", 0.0)) > SIDE_OFFSET_CM
+    ]
+    return {
+        "left_hand_pct": 100.0 * float(np.mean(left)),
+        "side_hand_pct": 100.0 * float(np.mean(sided)) if sided else math.nan,
+    }

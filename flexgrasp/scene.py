@@ -92,7 +92,7 @@ class Scene:
     #: the body's shape the scene asks for, as the configuration's ``body`` section (keys
     #: age_years, height_m, weight_kg, gender); the configuration's own values win
     body: dict[str, float] = field(default_factory=dict)
-    #: the grasping hand the scene asks for ("right" or "left"; None: the configuration's
+    #: the grasping hand the scene asks for ("right", "left" or "auto"; None: the configuration's
     #: ``search.hand``, else right); the configuration's own value wins
     hand: str | None = None
 
@@ -128,7 +128,7 @@ class Scene:
 ENTRY_KEYS = ("mesh", "grab", "box", "scene_node", "position", "rotation_deg", "rotation_matrix")
 TOP_KEYS = ("name", "units", "scene_file", "up", "object", "obstacles", "body", "hand")
 #: the grasping hands a scene may ask for
-HANDS = ("right", "left")
+HANDS = ("right", "left", "auto")
 
 
 def _unknown_keys(given, known: tuple[str, ...], where: str) -> None:

@@ -552,3 +552,54 @@ def test_a_left_hand_grasps_a_mug_on_the_bodys_left(models):
     measured = np.array([m["hand_match_mm"] for m in result.sample_metrics])
     assert np.allclose(gap_mm, measured, atol=3.0)
     assert result.info["config"]["search"]["hand"] == "left"
+
+
+def test_auto_searches_both_hands_and_reports_which_each_human_uses(models, demo_scene):
+    """hand: auto splits the latents between the hands, ranks them together, and each kept
+    human says which hand holds the object: that hand's wrist is at the object."""
+    cfg = small("search.hand=auto", "search.keep=6", "search.latents=24")
+    result = grasp(demo_scene, cfg, models=models)
+    assert result.info["hand"] == "auto" and len(result) == 6
+    kept = result.info["kept_per_hand"]
+    hands = [m["hand"] for m in result.sample_metrics]
+    assert kept == {"right": hands.count("right"), "left": hands.count("left")}
+    assert result.metrics["left_hand_pct"] == pytest.approx(100 * hands.count("left") / 6)
+    sk, c = models.body.skeleton, demo_scene.object_center
+    for hand, joints in zip(hands, result.arrays["joints"], strict=True):
+        own, other = ("wrist.L", "wrist.R") if hand == "left" else ("wrist.R", "wrist.L")
+        assert np.linalg.norm(joints[sk.joints[own]] - c) < np.linalg.norm(
+            joints[sk.joints[other]] - c
+        )
+    # the free hand rests; the grasping hand's fingers are posed
+    for hand, row_l, row_r in zip(
+        hands, result.arrays["left_hand_pose"], result.arrays["right_hand_pose"], strict=True
+    ):
+        grasping, free = (row_l, row_r) if hand == "left" else (row_r, row_l)
+        assert np.abs(free).max() == 0 and np.abs(grasping).max() > 0
+    # best first by the search's loss, whichever hand
+    assert np.all(np.diff(result.losses["search_total"]) >= 0)
+    # each human says where the object lay at its start and at the end
+    assert all(
+        "start_object_right_cm" in m and "object_right_cm" in m for m in result.sample_metrics
+    )
+    with pytest.raises(flexgrasp.ConfigError, match="needs search.method=flex"):
+        grasp(demo_scene, small("search.hand=auto", "search.method=ranking"), models=models)
+
+
+def test_the_object_side_and_hand_choice_measures():
+    from flexgrasp.metrics import hand_choice, object_right_cm
+
+    # a body at the origin whose right points along -x: an object at x = -0.5 is 50 cm right
+    right = object_right_cm(
+        np.zeros((2, 2)), np.array([[-1.0, 0], [-2.0, 0]]), np.array([-0.5, 0.3])
+    )
+    assert np.allclose(right, 50.0)
+    rows = [
+        {"hand": "left", "start_object_right_cm": -40.0},  # object left, left hand: on its side
+        {"hand": "right", "start_object_right_cm": -35.0},  # object left, right hand: not
+        {"hand": "right", "start_object_right_cm": 60.0},  # object right, right hand
+        {"hand": "left", "start_object_right_cm": 10.0},  # ahead: not counted
+    ]
+    got = hand_choice(rows)
+    assert got["left_hand_pct"] == 50.0 and got["side_hand_pct"] == pytest.approx(200 / 3)
+    assert np.isnan(hand_choice(rows[3:])["side_hand_pct"])

@@ -36,6 +36,7 @@ from flexgrasp.geometry.sdf import ExactSDF
 from flexgrasp.metrics import (
     aggregate,
     contact_penetration_from_sd,
+    hand_choice,
     human_to_obstacle_sd,
     object_to_human_sd,
 )
@@ -85,8 +86,8 @@ def run_label(cfg: Config) -> str:
     label = s.method if s.ablation == "none" else f"{s.method}-{s.ablation}"
     if s.method == "flex" and (s.latents, s.iters) != (500, 500):
         label += f" N={s.latents} it={s.iters}"
-    if s.hand == "left":
-        label += " left hand"
+    if s.hand in ("left", "auto"):
+        label += f" {s.hand} hand"
     return label
 
 
@@ -374,6 +375,7 @@ def aggregate_rows(rows: list[dict], subsets: list[np.ndarray]) -> dict:
     )
     out["div_all_cm"] = div_all_cm(subsets)
     out.update(aggregate_posture_rows(done))
+    out.update(hand_choice_rows(done))
     out["seconds_per_instance"] = float(np.mean([r["seconds"] for r in done])) if done else math.nan
     out["instances"] = len(done)
     out["infeasible"] = sum(1 for r in rows if not r.get("feasible", False))
@@ -387,6 +389,18 @@ def aggregate_rows(rows: list[dict], subsets: list[np.ndarray]) -> dict:
         if vals:
             sig[str(mm)] = {k: float(np.mean([v[k] for v in vals])) for k in vals[0]}
     out["by_sigma_mm"] = sig
+    return out
+
+
+def hand_choice_rows(done: list[dict]) -> dict[str, float]:
+    """:func:`~flexgrasp.metrics.hand_choice` over all kept samples, and
+    ``top1_side_hand_pct``: of the instances whose best sample started with the object more
+    than 30 cm to one side, the share grasping it with the hand on that side (NaN where none
+    did, or the rows predate the measure)."""
+    samples = [s for r in done for s in r["sample_metrics"]]
+    out = hand_choice(samples)
+    best = [r["sample_metrics"][0] for r in done]
+    out["top1_side_hand_pct"] = hand_choice(best)["side_hand_pct"]
     return out
 
 

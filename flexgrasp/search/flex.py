@@ -5,18 +5,30 @@ every prior stays frozen. The worst half is dropped at the pruning iterations (5
 iteration 300); the survivors' latents keep being optimized (their Adam state moves with
 them; the official code's defect, a new latent tensor the optimizer never sees, is not
 reproduced). The learning rates drop by 5 at iteration 300.
+
+:func:`flex_search_joint` runs one search over several problems at once (``search.hand=auto``:
+the scene and its mirror image, one per hand): each problem has its own latents, mapping MLP
+and starting states, and every pruning ranks all candidates together, so a hand keeps the
+candidates that earn it. With one problem it is :func:`flex_search`, draw for draw.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 from torch import nn
 
-from flexgrasp.search.outcome import Progress, SearchOutcome, finish, finite_or_inf, report
-from flexgrasp.search.problem import LOSS_TERMS, GraspProblem
-from flexgrasp.search.start import candidates_from, initial_state, seeded_mapping_net
+from flexgrasp.search.outcome import (
+    Progress,
+    SearchOutcome,
+    finish_joint,
+    finite_or_inf,
+    report,
+)
+from flexgrasp.search.problem import LOSS_TERMS, Candidates, GraspProblem
+from flexgrasp.search.start import InitialState, candidates_from, initial_state, seeded_mapping_net
 
 
 def _shrink_param(opt: torch.optim.Optimizer, old: nn.Parameter, idx: torch.Tensor):
@@ -34,23 +46,61 @@ def _shrink_param(opt: torch.optim.Optimizer, old: nn.Parameter, idx: torch.Tens
     return new
 
 
-def flex_search(problem: GraspProblem, progress: Progress | None = None) -> SearchOutcome:
-    """Run FLEX on ``problem`` with its configuration; returns the best ``keep`` candidates.
+@dataclass
+class _Track:
+    """One problem's share of a search: its latents z (B, Dz), mapping MLP, starting states
+    and starting candidates, and the losses (B,) of its candidates at the last step."""
 
-    Ctrl-C stops the iterations; the candidates reached so far are returned (interrupted)."""
+    problem: GraspProblem
+    z: nn.Parameter
+    net: nn.Module
+    init: InitialState
+    start: Candidates
+    last: torch.Tensor
+
+    def candidates(self) -> Candidates:
+        return self.problem.freeze(candidates_from(self.net(self.z), self.init), self.start)
+
+    def keep(self, idx: torch.Tensor, opt: torch.optim.Optimizer) -> None:
+        self.z = _shrink_param(opt, self.z, idx)
+        self.init, self.start = self.init.index(idx), self.start.index(idx)
+        self.last = self.last[idx]
+
+
+def _track(problem: GraspProblem) -> _Track:
+    """The starting state of one problem, drawn from its ``search.seed`` alone."""
     s, dev = problem.cfg.search, problem.device
     gen = torch.Generator().manual_seed(s.seed)
     z = torch.randn(s.latents, s.z_dim, generator=gen)
     net = seeded_mapping_net(problem)
     init = initial_state(problem, s.latents, gen)
     z = nn.Parameter(z.to(dev))
-    opt = torch.optim.Adam(
-        [{"params": [z], "lr": s.lr_z}, {"params": list(net.parameters()), "lr": s.lr_mlp}]
-    )
     with torch.no_grad():
         start = candidates_from(net(z), init).detach()
+    return _Track(problem, z, net, init, start, torch.zeros(s.latents, device=dev))
+
+
+def flex_search(problem: GraspProblem, progress: Progress | None = None) -> SearchOutcome:
+    """Run FLEX on ``problem`` with its configuration; returns the best ``keep`` candidates.
+
+    Ctrl-C stops the iterations; the candidates reached so far are returned (interrupted)."""
+    return flex_search_joint([problem], progress)[0]
+
+
+def flex_search_joint(
+    problems: list[GraspProblem], progress: Progress | None = None
+) -> list[SearchOutcome]:
+    """FLEX over several problems at once (the iteration schedule, learning rates and
+    ``search.keep`` of the first; each its own ``search.latents`` and ``search.seed``).
+    Pruning and the final choice of ``keep`` rank the candidates of all problems together;
+    returns one outcome per problem, holding that problem's share of the kept (maybe none)."""
+    s = problems[0].cfg.search
+    tracks = [_track(p) for p in problems]
+    opt = torch.optim.Adam(
+        [{"params": [t.z], "lr": s.lr_z} for t in tracks]
+        + [{"params": list(t.net.parameters()), "lr": s.lr_mlp} for t in tracks]
+    )
     prune = sorted(set(s.prune_iters))
-    last = torch.zeros(s.latents, device=dev)
     history: list[dict] = []
     interrupted, it = False, 0
     try:
@@ -58,34 +108,42 @@ def flex_search(problem: GraspProblem, progress: Progress | None = None) -> Sear
             if it == s.lr_drop_iter:
                 for group in opt.param_groups:
                     group["lr"] /= s.lr_drop_factor
-            if it in prune and len(last) > s.keep:
-                n_keep = max(s.keep, math.ceil(len(last) / 2))
-                idx = torch.sort(torch.argsort(last)[:n_keep]).values
-                z = _shrink_param(opt, z, idx)
-                init, start, last = init.index(idx), start.index(idx), last[idx]
+            total = sum(len(t.last) for t in tracks)
+            if it in prune and total > s.keep:
+                n_keep = max(s.keep, math.ceil(total / 2))
+                chosen = torch.argsort(torch.cat([t.last for t in tracks]))[:n_keep]
+                sizes, offset = [len(t.last) for t in tracks], 0
+                for t, size in zip(tracks, sizes, strict=True):
+                    mine = chosen[(chosen >= offset) & (chosen < offset + size)]
+                    t.keep(torch.sort(mine - offset).values, opt)
+                    offset += size
             refine = s.grasp_refine_iters if it >= s.grasp_refine_from_iter else 0
-            cand = problem.freeze(candidates_from(net(z), init), start)
-            ev = problem.evaluate(cand, refine_iters=refine)
-            finite = torch.isfinite(ev.total)
             opt.zero_grad(set_to_none=True)
-            ev.total[finite].sum().backward()
+            sums = {k: 0.0 for k in LOSS_TERMS}
+            count = 0
+            for t in tracks:
+                if not len(t.last):
+                    continue
+                ev = t.problem.evaluate(t.candidates(), refine_iters=refine)
+                finite = torch.isfinite(ev.total)
+                ev.total[finite].sum().backward()
+                t.last = finite_or_inf(ev.total.detach())
+                count += int(finite.sum())
+                for k in LOSS_TERMS:
+                    sums[k] = sums[k] + ev.terms[k].detach()[finite].sum()
             for group in opt.param_groups:
                 for p in group["params"]:
                     if p.grad is not None:
                         p.grad.nan_to_num_(0.0, 0.0, 0.0)
             opt.step()
-            last = finite_or_inf(ev.total.detach())
-            means = {
-                k: ev.terms[k].detach()[finite].mean() if finite.any() else math.nan
-                for k in LOSS_TERMS
-            }
-            report(history, progress, it, last, means)
+            means = {k: v / count if count else math.nan for k, v in sums.items()}
+            report(history, progress, it, torch.cat([t.last for t in tracks]), means)
     except KeyboardInterrupt:
         interrupted = True
     # the candidates as they are now (after the last step)
     with torch.no_grad():
-        cand = problem.freeze(candidates_from(net(z), init), start)
-    return finish(problem, cand, history, interrupted, iterations=it + 1 if history else 0)
+        final = [(t.problem, t.candidates(), t.start) for t in tracks]
+    return finish_joint(final, history, interrupted, iterations=it + 1 if history else 0)
 
 
-__all__ = ["flex_search"]
+__all__ = ["flex_search", "flex_search_joint"]

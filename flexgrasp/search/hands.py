@@ -18,6 +18,7 @@ import dataclasses
 import numpy as np
 import torch
 
+from flexgrasp.metrics import hand_choice
 from flexgrasp.models import BodyModel
 from flexgrasp.models.mirror import mirror_faces, mirror_points, mirror_pose, mirror_rotvec
 from flexgrasp.result import Result
@@ -54,7 +55,12 @@ def mirror_result(result: Result, scene: Scene, body: BodyModel, plane_x: float)
             "alpha": mirror_rotvec(t("alpha")),
         }
         arrays.update({k: v.numpy().astype(np.float32) for k, v in new.items()})
-    samples = [{**row, "hand": "left"} for row in result.sample_metrics]
+    # the object to the right of the mirrored body is to the left of this one
+    sided = ("object_right_cm", "start_object_right_cm")
+    samples = [
+        {**row, **{k: -row[k] for k in sided if k in row}, "hand": "left"}
+        for row in result.sample_metrics
+    ]
     info = {**result.info, "hand": "left", "mirror_plane_x": float(plane_x)}
     if "config" in info:  # the configuration asked for the left hand, not the inner search's
         config = {**info["config"], "search": {**info["config"]["search"], "hand": "left"}}
@@ -65,5 +71,6 @@ def mirror_result(result: Result, scene: Scene, body: BodyModel, plane_x: float)
         hand_faces=mirror_faces(result.hand_faces),
         arrays=arrays,
         sample_metrics=samples,
+        metrics={**result.metrics, **hand_choice(samples)},
         info=info,
     )

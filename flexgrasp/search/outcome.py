@@ -23,6 +23,8 @@ class SearchOutcome:
     history: list[dict] = field(default_factory=list)  # per iteration: best/median/survivors
     interrupted: bool = False
     iterations: int = 0
+    #: the kept candidates' starting values (K), where the search method records them
+    start: Candidates | None = None
 
 
 def finite_or_inf(losses: torch.Tensor) -> torch.Tensor:
@@ -57,15 +59,49 @@ def finish(
     history: list[dict],
     interrupted: bool,
     iterations: int,
+    start: Candidates | None = None,
 ) -> SearchOutcome:
     """The end of every search: evaluate the final candidates with the grasp prior's full
     refinement, rank them (non-finite last) and keep the best ``search.keep``."""
-    s = problem.cfg.search
-    with torch.no_grad():
-        ev = problem.evaluate(candidates, refine_iters=s.grasp_refine_iters)
-    total = finite_or_inf(ev.total)
-    order = torch.argsort(total)[: s.keep]
-    return SearchOutcome(candidates.index(order), total[order], history, interrupted, iterations)
+    final = [(problem, candidates, start)]
+    return finish_joint(final, history, interrupted, iterations)[0]
 
 
-__all__ = ["Progress", "SearchOutcome", "finish", "finite_or_inf", "report"]
+def finish_joint(
+    final: list[tuple[GraspProblem, Candidates, Candidates | None]],
+    history: list[dict],
+    interrupted: bool,
+    iterations: int,
+) -> list[SearchOutcome]:
+    """:func:`finish` over several problems' (problem, candidates, their starting values):
+    the best ``search.keep`` of the first problem's configuration among all of them, ranked
+    together; one outcome per problem with its share (maybe none), sorted by loss."""
+    keep = final[0][0].cfg.search.keep
+    totals = []
+    for problem, candidates, _ in final:
+        if not len(candidates):
+            totals.append(torch.zeros(0))
+            continue
+        with torch.no_grad():
+            ev = problem.evaluate(candidates, refine_iters=problem.cfg.search.grasp_refine_iters)
+        totals.append(finite_or_inf(ev.total).cpu())
+    chosen = torch.argsort(torch.cat(totals))[:keep]
+    outcomes, offset = [], 0
+    for (_, candidates, start), total in zip(final, totals, strict=True):
+        mine = chosen[(chosen >= offset) & (chosen < offset + len(total))] - offset
+        offset += len(total)
+        mine = mine.to(candidates.yaw.device)
+        outcomes.append(
+            SearchOutcome(
+                candidates.index(mine),
+                total.to(candidates.yaw.device)[mine],
+                history,
+                interrupted,
+                iterations,
+                None if start is None else start.index(mine),
+            )
+        )
+    return outcomes
+
+
+__all__ = ["Progress", "SearchOutcome", "finish", "finish_joint", "finite_or_inf", "report"]

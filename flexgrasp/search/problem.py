@@ -325,6 +325,11 @@ class GraspProblem:
         # knees bend freely only as far as the object's height asks for
         height = float(self.scene.object_center[2])
         self.free_knee_rad = math.radians(free_knee_flexion_deg(height, posture.stoop_reach_m))
+        # the rest body's hips (left, right) on the floor plane: where a candidate starts, and
+        # which way its right side points at yaw 0 (the hand-choice measures)
+        self.rest_hips_xy = rest_joints[[sk.joints[f"hip.{s}"] for s in "LR"], :2].astype(
+            np.float64
+        )
         self._horizontal = torch.tensor([1.0, 1.0, 0.0])
 
     # ---------------------------------------------------------------- candidates

@@ -18,7 +18,13 @@ import torch
 
 from flexgrasp.config import BodyConfig, Config, SearchConfig
 from flexgrasp.errors import ConfigError
-from flexgrasp.metrics import aggregate, instance_metrics, pairwise_diversity_cm
+from flexgrasp.metrics import (
+    aggregate,
+    hand_choice,
+    instance_metrics,
+    object_right_cm,
+    pairwise_diversity_cm,
+)
 from flexgrasp.models.body_shape import sample_population
 from flexgrasp.posture import PostureModel, aggregate_posture, posture_measures
 from flexgrasp.result import Result
@@ -33,7 +39,7 @@ from flexgrasp.scene import (
 )
 from flexgrasp.search.baselines import cmaes_search, ranking_search
 from flexgrasp.search.finishing import finish
-from flexgrasp.search.flex import flex_search
+from flexgrasp.search.flex import flex_search, flex_search_joint
 from flexgrasp.search.hands import mirror_result
 from flexgrasp.search.outcome import Progress, SearchOutcome
 from flexgrasp.search.problem import LOSS_TERMS, GraspProblem, Models
@@ -67,19 +73,45 @@ def grasp(
     cfg.check()
     scene = validate_scene(scene if isinstance(scene, Scene) else load_scene(scene))
     cfg = with_scene_body(cfg, scene)
-    if (cfg.search.hand or scene.hand) == "left":
+    hand = cfg.search.hand or scene.hand or "right"
+    if hand == "left":
         return _grasp_left(scene, cfg, models, progress)
+    if hand == "auto":
+        return _grasp_auto(scene, cfg, models, progress)
     if cfg.body.population:
         return _grasp_population(scene, cfg, progress)
     s = cfg.search
-    info = {
+    info = _info(cfg, "right")
+    prepared = _prepare(scene, cfg, models, info)
+    if isinstance(prepared, Result):
+        return prepared
+    problem = prepared
+    t1 = time.perf_counter()
+    outcome = SEARCH_FUNCTIONS[s.method](problem, progress)
+    info["timings"]["search_s"] = round(time.perf_counter() - t1, 3)
+    t2 = time.perf_counter()
+    result = finalize(problem, outcome, info)
+    info["timings"]["finalize_s"] = round(time.perf_counter() - t2, 3)
+    info["timings"]["total_s"] = round(info["timings"]["prepare_s"] + time.perf_counter() - t1, 3)
+    result.metrics["seconds_per_instance"] = info["timings"]["total_s"]
+    return result
+
+
+def _info(cfg: Config, hand: str) -> dict:
+    s = cfg.search
+    return {
         "method": s.method,
         "ablation": s.ablation,
         "seed": s.seed,
-        "hand": "right",
+        "hand": hand,
         "config": cfg.to_dict(),
         "timings": {},
     }
+
+
+def _prepare(scene: Scene, cfg: Config, models: Models | None, info: dict) -> GraspProblem | Result:
+    """The checks, the models (``models`` when given) and the prepared problem, or the
+    infeasible result saying why; ``info["timings"]["prepare_s"]`` from the models on."""
     # a body of its own shape is checked against its own reach once it is built
     shaped = cfg.body.is_set()
     reason = check_object(scene, None if shaped else MAX_REACH_HEIGHT_M)
@@ -91,7 +123,7 @@ def grasp(
         if reason is not None:
             return _infeasible(scene, reason, info)
     t0 = time.perf_counter()
-    torch.manual_seed(s.seed)
+    torch.manual_seed(cfg.search.seed)
     problem = GraspProblem(scene, models, cfg)
 
     def obstacle_sd(points: np.ndarray) -> np.ndarray:
@@ -103,15 +135,17 @@ def grasp(
     info["enclosed_pockets_m3"] = round(problem.enclosed_m3, 4)
     if reason is not None:
         return _infeasible(scene, reason, info)
-    t1 = time.perf_counter()
-    outcome = SEARCH_FUNCTIONS[s.method](problem, progress)
-    info["timings"]["search_s"] = round(time.perf_counter() - t1, 3)
-    t2 = time.perf_counter()
-    result = finalize(problem, outcome, info)
-    info["timings"]["finalize_s"] = round(time.perf_counter() - t2, 3)
-    info["timings"]["total_s"] = round(time.perf_counter() - t0, 3)
-    result.metrics["seconds_per_instance"] = info["timings"]["total_s"]
-    return result
+    return problem
+
+
+def _check_mirrorable(cfg: Config, hand: str) -> None:
+    if cfg.models.backend != "anny":
+        raise ConfigError(
+            f"search.hand={hand} needs the anny backend for now (its mirror is checked; "
+            "SMPL-X's native parameters have no left hand here yet): use models.backend=anny"
+        )
+    if cfg.body.population:
+        raise ConfigError(f"search.hand={hand} with body.population is not supported yet")
 
 
 def _grasp_left(
@@ -119,19 +153,78 @@ def _grasp_left(
 ) -> Result:
     """The right-hand search in the scene mirrored about the object's centre plane x = c,
     reflected back (:mod:`.hands`)."""
-    if cfg.models.backend != "anny":
-        raise ConfigError(
-            "search.hand=left needs the anny backend for now (its mirror is checked; "
-            "SMPL-X's native parameters have no left hand here yet): use models.backend=anny"
-        )
-    if cfg.body.population:
-        raise ConfigError("search.hand=left with body.population is not supported yet")
+    _check_mirrorable(cfg, "left")
     plane = float(scene.object_center[0])
     inner = Config.from_dict(cfg.to_dict())
     inner.set("search.hand", "right", "the left hand's mirrored search")
     models = models or Models.load(inner)
     result = grasp(scene.mirrored(plane), inner, models=models, progress=progress)
     return mirror_result(result, scene, models.body, plane)
+
+
+def _grasp_auto(
+    scene: Scene, cfg: Config, models: Models | None, progress: Progress | None
+) -> Result:
+    """Both hands at once: the right hand's problem in the scene and the left hand's in its
+    mirror image (:func:`_grasp_left`), ``search.latents`` split between them (the right
+    takes the odd one; the left draws with ``search.seed + 1``), one FLEX search whose pruning
+    ranks them together (:func:`.flex.flex_search_joint`); the kept humans merged best first,
+    each with its ``hand``."""
+    _check_mirrorable(cfg, "auto")
+    s = cfg.search
+    if s.method != "flex":
+        raise ConfigError(
+            f"search.hand=auto needs search.method=flex (got {s.method}): only FLEX ranks "
+            "both hands' candidates together; run --hand right and --hand left instead"
+        )
+    if s.latents < 2:
+        raise ConfigError("search.hand=auto splits search.latents between the hands: use >= 2")
+    plane = float(scene.object_center[0])
+
+    def side(hand: str, latents: int, seed: int) -> Config:
+        c = Config.from_dict(cfg.to_dict())
+        c.set("search.hand", "right", f"the {hand} hand's search")
+        c.search.latents, c.search.seed = latents, seed % 2**32
+        return c
+
+    right_cfg = side("right", (s.latents + 1) // 2, s.seed)
+    left_cfg = side("left", s.latents // 2, s.seed + 1)
+    info = _info(cfg, "auto")
+    info["mirror_plane_x"] = plane
+    models = models or Models.load(right_cfg)
+    prepared = _prepare(scene, right_cfg, models, info)
+    if isinstance(prepared, Result):
+        return prepared
+    t0 = time.perf_counter()
+    # the mirror image has the scene's free space, so its checks are the scene's
+    mirrored = GraspProblem(scene.mirrored(plane), models, left_cfg)
+    info["timings"]["prepare_s"] = round(info["timings"]["prepare_s"] + time.perf_counter() - t0, 3)
+    t1 = time.perf_counter()
+    outcomes = flex_search_joint([prepared, mirrored], progress)
+    info["timings"]["search_s"] = round(time.perf_counter() - t1, 3)
+    t2 = time.perf_counter()
+    results = []
+    for problem, outcome, mirror in zip((prepared, mirrored), outcomes, (False, True), strict=True):
+        if not len(outcome.candidates):
+            continue
+        one = finalize(problem, outcome, {"timings": {}})
+        results.append(mirror_result(one, scene, models.body, plane) if mirror else one)
+    merged = merge_results(results, scene)
+    info["timings"]["finalize_s"] = round(time.perf_counter() - t2, 3)
+    for k, v in merged.info.get("timings", {}).items():
+        info["timings"].setdefault(k, v)
+    info["timings"]["total_s"] = round(info["timings"]["prepare_s"] + time.perf_counter() - t1, 3)
+    first = results[0].info
+    info.update(
+        iterations=first["iterations"],
+        joint_names=first["joint_names"],
+        body_shape=first["body_shape"],
+        history=first["history"],
+        kept_per_hand={"right": len(outcomes[0].candidates), "left": len(outcomes[1].candidates)},
+    )
+    merged.info = info
+    merged.metrics["seconds_per_instance"] = info["timings"]["total_s"]
+    return merged
 
 
 def _grasp_population(scene: Scene, cfg: Config, progress: Progress | None) -> Result:
@@ -193,6 +286,7 @@ def merge_results(results: list[Result], scene: Scene) -> Result:
     metrics = aggregate(rows)
     metrics["div_samp_cm"] = pairwise_diversity_cm(arrays["vertices"])
     metrics.update(aggregate_posture(rows))
+    metrics.update(hand_choice(rows))
     metrics["samples"] = len(rows)
     timings: dict[str, float] = {}
     for r in results:
@@ -278,11 +372,14 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
         PostureModel.for_body(body),
         float(problem.scene.object_center[2]),
     )
-    for row, pose_row in zip(rows, posture, strict=True):
+    sides = _object_side_cm(problem, ev.joints.cpu().numpy()[finite], outcome, finite)
+    for row, pose_row, side in zip(rows, posture, sides, strict=True):
         row.update(pose_row)
+        row.update(side)
         row["feasible"] = bool(row["hand_match_mm"] <= s.max_hand_residual_mm)
         row["hand"] = "right"
     agg.update(aggregate_posture(posture))
+    agg.update(hand_choice(rows))
     # every orientation axis-angle (radians), as body_pose and right_hand_pose
     arrays = {
         "body_pose": ev.body_pose,
@@ -334,6 +431,32 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
         interrupted=outcome.interrupted,
         info=info,
     )
+
+
+def _object_side_cm(
+    problem: GraspProblem, joints: np.ndarray, outcome: SearchOutcome, order: np.ndarray
+) -> list[dict[str, float]]:
+    """Per kept human (joints (K, J, 3), in ``order`` of the outcome's candidates): how far
+    the object lies to its right (cm, negative: left), at the end and, where the search
+    method recorded the starting values, at the start (the rest body turned by its starting
+    yaw and moved to its starting position; pitch and roll left out)."""
+    sk = problem.body.skeleton
+    obj = np.asarray(problem.scene.object_center[:2], np.float64)
+    hips = joints[:, [sk.joints[f"hip.{s}"] for s in "LR"], :2].astype(np.float64)
+    at_end = object_right_cm(hips.mean(1), hips[:, 1] - hips[:, 0], obj)
+    out = [{"object_right_cm": float(v)} for v in at_end]
+    if outcome.start is None or not len(out):
+        return out
+    start = outcome.start.index(torch.as_tensor(order, device=outcome.start.yaw.device))
+    yaw = start.yaw.detach().cpu().double().numpy()
+    rot = np.stack([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]).transpose(2, 0, 1)
+    rest = problem.rest_hips_xy  # (2, 2): left, right
+    turned = np.einsum("bij,hj->bhi", rot, rest)  # (K, 2, 2)
+    pelvis = start.transl_xy.detach().cpu().double().numpy() + turned.mean(1)
+    at_start = object_right_cm(pelvis, turned[:, 1] - turned[:, 0], obj)
+    for row, v in zip(out, at_start, strict=True):
+        row["start_object_right_cm"] = float(v)
+    return out
 
 
 def _unjoined_reason(best_mm: float, outcome: SearchOutcome, cfg: Config) -> str:
