@@ -80,11 +80,13 @@ class Ablation(StrEnum):
 
 class Hand(StrEnum):
     """The grasping hand: right (the paper's), left (the mirror image of a right-hand
-    search, ``models/mirror.py``), or auto (both searched at once, ranked together)."""
+    search, ``models/mirror.py``), auto (either, searched at once and ranked together) or
+    both (a two-handed grasp: one body, a grasp for each hand)."""
 
     right = "right"
     left = "left"
     auto = "auto"
+    both = "both"
 
 
 #: dotted key -> the choices it accepts
@@ -185,7 +187,7 @@ class SearchConfig:
     # none | no_grasp_opt (alpha, w frozen at their start) | no_pose_opt (v frozen) |
     # no_obstacle (obstacle weight 0) | no_pose_ground (pitch and roll searched freely)
     ablation: str = "none"
-    # the grasping hand: right | left; None: the scene file's ``hand``, else right
+    # the grasping hand: right | left | auto | both; None: the scene file's ``hand``, else right
     hand: str | None = None
     latents: int = 500  # N
     iters: int = 500

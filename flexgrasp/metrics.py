@@ -179,7 +179,9 @@ def hand_choice(rows: Sequence[dict]) -> dict[str, float]:
     """Which hand the samples grasp with: ``left_hand_pct`` of all, and ``side_hand_pct``, of
     the samples whose object lay more than :data:`SIDE_OFFSET_CM` to one side of the body at
     the start of its search (``start_object_right_cm``), the share grasping with the hand on
-    that side (NaN where none did). Rows without a hand count as right-handed."""
+    that side (NaN where none did). Rows without a hand count as right-handed; two-handed
+    rows do not count (NaN when all are)."""
+    rows = [r for r in rows if r.get("hand", "right") in ("right", "left")]  # not two-handed
     if not rows:
         return {"left_hand_pct": math.nan, "side_hand_pct": math.nan}
     left = [r.get("hand", "right") == "left" for r in rows]
@@ -191,4 +193,22 @@ def hand_choice(rows: Sequence[dict]) -> dict[str, float]:
     return {
         "left_hand_pct": 100.0 * float(np.mean(left)),
         "side_hand_pct": 100.0 * float(np.mean(sided)) if sided else math.nan,
+    }
+
+
+#: hands within this distance (mm) of their grasps count as holding it (two-handed grasps)
+TWO_HAND_MATCH_MM = 10.0
+
+
+def two_hand_metrics(rows: Sequence[dict]) -> dict[str, float]:
+    """Two-handed samples (rows with ``left_hand_match_mm``): the left hand's mean distance
+    to its grasp (mm) and ``both_hands_pct``, the share with both hands within
+    :data:`TWO_HAND_MATCH_MM` of their grasps; {} when no row is two-handed."""
+    two = [r for r in rows if "left_hand_match_mm" in r]
+    if not two:
+        return {}
+    both = [max(r["hand_match_mm"], r["left_hand_match_mm"]) <= TWO_HAND_MATCH_MM for r in two]
+    return {
+        "left_hand_match_mm": float(np.mean([r["left_hand_match_mm"] for r in two])),
+        "both_hands_pct": 100.0 * float(np.mean(both)),
     }

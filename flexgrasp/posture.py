@@ -463,10 +463,15 @@ def _reba_rows(joints: np.ndarray, sk: Skeleton, feet_bearing: np.ndarray, rest_
 
 
 def posture_measures(
-    vertices: np.ndarray, joints: np.ndarray, model: PostureModel, object_height_m: float
+    vertices: np.ndarray,
+    joints: np.ndarray,
+    model: PostureModel,
+    object_height_m: float,
+    free_arm: bool = True,
 ) -> list[dict]:
     """One row of :data:`POSTURE_KEYS` (and REBA's parts) per posed sample: vertices (K, V, 3),
-    joints (K, J, 3) in the world (floor z = 0); object_height_m: the object's centre height."""
+    joints (K, J, 3) in the world (floor z = 0); object_height_m: the object's centre height;
+    free_arm: False for two-handed grasps (no arm is free: its measures are never raised)."""
     sk = model.skeleton
     vertices, joints = np.asarray(vertices, np.float64), np.asarray(joints, np.float64)
     _, com = model.centres_and_com(vertices)
@@ -493,12 +498,12 @@ def posture_measures(
             {
                 "balanced": bool(margin >= -BALANCE_TOLERANCE_CM),
                 "balance_margin_cm": float(max(margin, -1e3)),
-                "free_arm_raised": bool(left_up),
+                "free_arm_raised": bool(left_up and free_arm),
                 "on_toes": on_toes,
                 "needless_toes": bool(on_toes and object_height_m <= model.flat_reach_m),
                 "knee_flexion_deg": knee,
                 "needless_crouch": bool(knee > free_knee + NEEDLESS_CROUCH_EXTRA_DEG),
-                "free_arm_out": bool(abduction[k] > ABDUCTED_DEG),
+                "free_arm_out": bool(abduction[k] > ABDUCTED_DEG and free_arm),
                 "lean_deg": float(_angle_deg(trunk, np.array([0.0, 0.0, 1.0]))),
                 "static_effort_nm": float(effort[k]),
             }

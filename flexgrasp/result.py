@@ -4,7 +4,9 @@ and the output folder they are written to::
     DIR/result.npz     per sample (K first): body_pose, global_orient, transl,
                        right_hand_pose, left_hand_pose (the free hand's at rest),
                        vertices, joints, hand_vertices, grasp_orient, grasp_transl,
-                       alpha, pose_latent, grasp_latent, loss_<term>, loss_total
+                       alpha, pose_latent, grasp_latent, loss_<term>, loss_total;
+                       two-handed results also left_hand_vertices, left_grasp_orient,
+                       left_grasp_transl (alpha and grasp_latent: the right's, then the left's)
                        (orientations axis-angle, radians); faces,
                        hand_faces, object_vertices, object_faces, obstacle_vertices,
                        obstacle_faces (all obstacles as one mesh, when there are any)

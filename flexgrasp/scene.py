@@ -62,6 +62,7 @@ from flexgrasp.geometry.sampling import fibonacci_sphere
 #: limits of what the embedded right hand can hold and a standing adult can reach
 MAX_GRIP_WIDTH_M = 0.16  # the object's smallest side must fit in the hand
 MAX_OBJECT_EXTENT_M = 0.80  # its largest side must be something one hand lifts
+MAX_TWO_HAND_WIDTH_M = 0.60  # two hands hold an object up to about shoulder width between them
 MAX_REACH_HEIGHT_M = 2.20  # the object's lowest point must be at most this high
 #: the mean adult's flat-footed reach (m, shoulder height + arm at rest): other bodies reach
 #: MAX_REACH_HEIGHT_M scaled by their own flat-footed reach over this
@@ -128,7 +129,7 @@ class Scene:
 ENTRY_KEYS = ("mesh", "grab", "box", "scene_node", "position", "rotation_deg", "rotation_matrix")
 TOP_KEYS = ("name", "units", "scene_file", "up", "object", "obstacles", "body", "hand")
 #: the grasping hands a scene may ask for
-HANDS = ("right", "left", "auto")
+HANDS = ("right", "left", "auto", "both")
 
 
 def _unknown_keys(given, known: tuple[str, ...], where: str) -> None:
@@ -415,16 +416,29 @@ def _enclosed(obstacle_sd, center: np.ndarray, rays: int = 256, reach_m: float =
 
 
 def check_object(
-    scene: Scene, reach_height_m: float | None = MAX_REACH_HEIGHT_M, who: str = "a standing adult"
+    scene: Scene,
+    reach_height_m: float | None = MAX_REACH_HEIGHT_M,
+    who: str = "a standing adult",
+    hands: int = 1,
 ) -> str | None:
     """Why no human can grasp this object, whatever surrounds it (size, height), or None.
-    reach_height_m: the highest lowest point ``who`` reaches (None: no height check)."""
+    reach_height_m: the highest lowest point ``who`` reaches (None: no height check); hands:
+    1, or 2 for a two-handed grasp (``search.hand=both``), which takes wider objects."""
     obj = scene.object_mesh
     extents = oriented_extents(obj.vertices)
-    if extents[0] > MAX_GRIP_WIDTH_M or extents[-1] > MAX_OBJECT_EXTENT_M:
+    size = " x ".join(f"{e:.2f}" for e in extents)
+    if extents[-1] > MAX_OBJECT_EXTENT_M or (hands == 2 and extents[0] > MAX_TWO_HAND_WIDTH_M):
         return (
-            f"the object ({' x '.join(f'{e:.2f}' for e in extents)} m) is larger than a hand can "
-            f"hold (smallest side <= {MAX_GRIP_WIDTH_M} m, largest <= {MAX_OBJECT_EXTENT_M} m)"
+            f"the object ({size} m) is larger than {'two hands' if hands == 2 else 'a hand'} can "
+            f"hold (smallest side <= {MAX_TWO_HAND_WIDTH_M if hands == 2 else MAX_GRIP_WIDTH_M} "
+            f"m, largest <= {MAX_OBJECT_EXTENT_M} m)"
+        )
+    if hands == 1 and extents[0] > MAX_GRIP_WIDTH_M:
+        two = extents[0] <= MAX_TWO_HAND_WIDTH_M
+        return (
+            f"the object ({size} m) is larger than a hand can hold (smallest side <= "
+            f"{MAX_GRIP_WIDTH_M} m, largest <= {MAX_OBJECT_EXTENT_M} m)"
+            + ("; two hands can: hand: both (--hand both)" if two else "")
         )
     low, high = obj.bounds[:, 2]
     if high < 0.0:

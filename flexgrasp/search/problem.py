@@ -19,12 +19,15 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from flexgrasp.config import Config
+from flexgrasp.geometry.rotations import as_rotmat
 from flexgrasp.geometry.sampling import farthest_point_sampling
 from flexgrasp.geometry.sdf import ExactSDF, SDFGrid
 from flexgrasp.models import BodyModel, load_body_model
 from flexgrasp.models.base import SEGMENTS
+from flexgrasp.models.mirror import mirror_points
 from flexgrasp.posture import (
     EFFORT_JOINTS,
     PostureModel,
@@ -43,6 +46,7 @@ from flexgrasp.priors import (
     ground_orientation,
     load_priors,
 )
+from flexgrasp.priors.mirror import MirroredGraspPrior
 from flexgrasp.scene import Scene
 from flexgrasp.search.losses import (
     balance_loss,
@@ -164,6 +168,12 @@ class Evaluation:
     grasp_vertices: torch.Tensor  # (B, Vh, 3) the grasp prior's hand (Vh: the search subset)
     vertices: torch.Tensor | None = None  # (B, V, 3) all body vertices, on full evaluations
     joints: torch.Tensor | None = None  # (B, J, 3) world joints, on full evaluations
+    #: the left hand's grasp (two-handed problems): fingers (B, Jh, 3) in the mirror-image
+    #: joints (``BodyModel.left_hand_pose``), wrist (B, 3, 3), (B, 3), its hand's vertices
+    left_hand_pose: torch.Tensor | None = None
+    left_grasp_orient: torch.Tensor | None = None
+    left_grasp_transl: torch.Tensor | None = None
+    left_grasp_vertices: torch.Tensor | None = None
 
 
 class GraspProblem:
@@ -185,6 +195,12 @@ class GraspProblem:
         self.pose_prior, self.ground_prior = models.pose_prior, models.ground_prior
         self.grasp_prior = models.grasp_prior
         s, g = cfg.search, cfg.geometry
+        #: both hands grasp (``search.hand=both``): a second grasp, the left hand's, decoded
+        #: from its own latent and approach by the mirrored prior, and matched by the body's
+        #: left hand; no free arm
+        self.two_handed = s.hand == "both"
+        #: grasps per candidate: each has a grasp latent and an approach rotation
+        self.hands = 2 if self.two_handed else 1
         w_obstacle = 0.0 if s.ablation == "no_obstacle" else s.w_obstacle
         #: weight per loss term
         self.weights = {
@@ -201,6 +217,8 @@ class GraspProblem:
         }
         for term in _POSTURE_OFF.get(s.ablation, ()):
             self.weights[term] = 0.0
+        if self.two_handed:  # both arms hold the object
+            self.weights["free_arm"] = self.weights["free_arm_out"] = 0.0
         #: pitch and roll from the pose-ground prior (else searched as candidate variables)
         self.use_ground_prior = s.ablation != "no_pose_ground"
         #: candidate variables held at their starting values
@@ -210,12 +228,20 @@ class GraspProblem:
         #: fingers onto the object (0: none)
         self.reach_steps = 0 if "reach" in off else s.reach_steps
         self.contact_steps = 0 if "contact" in off else s.contact_steps
+        if self.two_handed:  # the finishing steps move the right arm and fingers only
+            self.reach_steps = self.contact_steps = 0
         self.device = torch.device(cfg.models.device)
         obj = scene.object_mesh
         self.object_center = torch.tensor(scene.object_center, dtype=torch.float32)
         self.object_code = self.grasp_prior.prepare(
             np.asarray(obj.vertices, dtype=np.float32), np.asarray(obj.faces)
         )
+        self.left_grasp_prior = self.left_object_code = None
+        if self.two_handed:
+            self.left_grasp_prior = MirroredGraspPrior(self.grasp_prior)
+            self.left_object_code = self.left_grasp_prior.prepare(
+                np.asarray(obj.vertices, dtype=np.float32), np.asarray(obj.faces)
+            )
         # obstacles: exact field (metrics, refinement) and its grid around the reachable region
         self.obstacle_exact = obstacle_exact
         if self.obstacle_exact is None and scene.obstacles:
@@ -266,6 +292,10 @@ class GraspProblem:
         self.hand_model_ids = torch.as_tensor(vs.hand_vertex_ids[hand_pos], device=self.device)
         w = np.where(np.isin(hand_pos, vs.wrist), wrist_weight, 1.0)
         self.hand_weights = torch.as_tensor(w, dtype=torch.float32, device=self.device)
+        # the body's left hand: the mirror images of its right-hand vertices (the rest mesh is
+        # symmetric about x = 0 to 0.3 mm), matched to the same vertices of the mirrored hand
+        self.mirror_vertex = cKDTree(rest).query(mirror_points(rest))[1]
+        self.left_hand_body_ids = self.mirror_vertex[self.hand_body_ids]
         coarse = vs.subsampled.vertex_ids
         # the soles decide the floor contact of standing bodies; 64 of them spread over both
         # feet are as low as all of them to a millimetre
@@ -276,9 +306,10 @@ class GraspProblem:
         heels = []
         if self.weights["flat_feet"] > 0:  # 8 spread over each heel are as low as all of them
             heels = [h[farthest_point_sampling(rest[h], 8)] for h in (sk.heels["L"], sk.heels["R"])]
+        left = [self.left_hand_body_ids] if self.two_handed else []
         ids = np.unique(
             np.concatenate(
-                [coarse, self.hand_body_ids, soles, [vs.head_back, vs.head_front], *heels]
+                [coarse, self.hand_body_ids, *left, soles, [vs.head_back, vs.head_front], *heels]
             )
         )
         self.search_ids = torch.as_tensor(ids, device=self.device)
@@ -286,6 +317,9 @@ class GraspProblem:
         self.pos_coarse = torch.as_tensor([where[int(v)] for v in coarse], device=self.device)
         self.pos_hand = torch.as_tensor(
             [where[int(v)] for v in self.hand_body_ids], device=self.device
+        )
+        self.pos_hand_left = torch.as_tensor(
+            [where[int(v)] for v in left[0]] if left else [], device=self.device, dtype=torch.long
         )
         self.pos_head = (where[int(vs.head_back)], where[int(vs.head_front)])
         self.coarse_edges = vs.subsampled.edges
@@ -392,6 +426,25 @@ class GraspProblem:
             "effort": static_effort_loss(torques),
         }
 
+    @staticmethod
+    def left_approach(
+        alpha_right: torch.Tensor, residual: torch.Tensor, yaw: torch.Tensor
+    ) -> torch.Tensor:
+        """The left grasp's approach rotation (B, 3, 3) for the mirrored prior: the right
+        grasp's mirror image about the vertical plane through the object that is parallel to
+        the body's sagittal plane (at yaw 0 the body faces -y and that plane is x = const),
+        turned by ``residual`` (B, 3) axis-angle in the object's frame.
+
+        The mirrored prior grasps with approach A as M R[M A M](M o) (M: x -> -x), the right
+        prior as R[A](o) = A R0(A^T o). For an object symmetric about that plane, S =
+        Rz(yaw) M Rz(-yaw), the left approach Rz(2 yaw) M A_r M gives exactly S R[A_r](o):
+        the two hands hold it symmetrically, as people hold a box or a basin."""
+        right = as_rotmat(alpha_right, 2)
+        mirrored = right.new_tensor(np.diag([-1.0, 1.0, 1.0])) @ right
+        mirrored = mirrored @ right.new_tensor(np.diag([-1.0, 1.0, 1.0]))
+        turn = ground_orientation(torch.zeros_like(yaw), torch.zeros_like(yaw), 2 * yaw)
+        return turn @ mirrored @ as_rotmat(residual, 2)
+
     # ---------------------------------------------------------------- evaluation
     def evaluate(
         self,
@@ -417,14 +470,25 @@ class GraspProblem:
         else:
             pitch, roll = c.pitch_roll[:, 0], c.pitch_roll[:, 1]
         orient = ground_orientation(pitch, roll, c.yaw)
+        dw = self.grasp_dim  # the right hand's latent and approach come first
         grasp = self.grasp_prior.decode(
-            c.grasp_latent,
-            c.alpha,
+            c.grasp_latent[:, :dw],
+            c.alpha[:, :3],
             self.object_code,
             vertex_ids=None if full else self.hand_model_ids,
             refine_iters=refine_iters,
         )
         fingers = grasp.hand_pose if grasp.hand_rotmat is None else grasp.hand_rotmat
+        left = left_fingers = None
+        if self.two_handed:
+            left = self.left_grasp_prior.decode(
+                c.grasp_latent[:, dw:],
+                self.left_approach(c.alpha[:, :3], c.alpha[:, 3:], c.yaw),
+                self.left_object_code,
+                vertex_ids=None if full else self.hand_model_ids,
+                refine_iters=refine_iters,
+            )
+            left_fingers = left.hand_rotmat
         if finish is not None and finish.arm_offset is not None:
             pose = pose.clone()
             pose[:, self.body.right_arm_joints] += finish.arm_offset
@@ -439,6 +503,7 @@ class GraspProblem:
             global_orient=orient,
             right_hand_pose=fingers,
             vertex_ids=None if full else self.search_ids,
+            left_hand_pose=left_fingers,
         )
         # the lowest vertex touches the floor (paper section 4.4)
         lift = -out.vertices[..., 2].amin(1)
@@ -452,17 +517,25 @@ class GraspProblem:
             weights_h[torch.as_tensor(vs.wrist)] = s.wrist_weight
             back, front = verts[:, vs.head_back], verts[:, vs.head_front]
             coarse = vs.subsampled.vertex_ids
+            if left is not None:
+                left_pair = (verts[:, self.mirror_vertex[vs.right_hand]], left.vertices)
+                left_pair = (left_pair[0], left_pair[1][:, vs.hand_vertex_ids])
         else:
             body_hand, grasp_hand = verts[:, self.pos_hand], grasp.vertices
             weights_h = self.hand_weights
+            if left is not None:
+                left_pair = (verts[:, self.pos_hand_left], left.vertices)
             back, front = verts[:, self.pos_head[0]], verts[:, self.pos_head[1]]
             coarse = self.pos_coarse
         sd_all = self.obstacle_sd(verts)
         sd_coarse = sd_all[:, coarse]
         joints = out.joints + transl[:, None]
         posture = self._posture_terms(verts, joints, full)
+        hand_match = hand_match_loss(body_hand, grasp_hand, weights_h)
+        if left is not None:  # both hands on their grasps, each weighted as the paper's one
+            hand_match = hand_match + hand_match_loss(*left_pair, weights_h)
         terms = {
-            "hand_match": hand_match_loss(body_hand, grasp_hand, weights_h),
+            "hand_match": hand_match,
             "obstacle_inter": obstacle_intersection_loss(sd_all),
             "obstacle_conn": obstacle_connectivity_loss(sd_coarse, self.coarse_edges),
             "gaze": gaze_loss(back, front, self.object_center.to(verts)),
@@ -481,4 +554,8 @@ class GraspProblem:
             grasp_vertices=grasp.vertices,
             vertices=verts if full else None,
             joints=joints if full else None,
+            left_hand_pose=None if left is None else left.hand_pose,
+            left_grasp_orient=None if left is None else left.global_orient,
+            left_grasp_transl=None if left is None else left.transl,
+            left_grasp_vertices=None if left is None else left.vertices,
         )

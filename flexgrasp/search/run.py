@@ -24,6 +24,7 @@ from flexgrasp.metrics import (
     instance_metrics,
     object_right_cm,
     pairwise_diversity_cm,
+    two_hand_metrics,
 )
 from flexgrasp.models.body_shape import sample_population
 from flexgrasp.posture import PostureModel, aggregate_posture, posture_measures
@@ -78,10 +79,12 @@ def grasp(
         return _grasp_left(scene, cfg, models, progress)
     if hand == "auto":
         return _grasp_auto(scene, cfg, models, progress)
+    if hand == "both":
+        cfg = _two_handed(cfg)
     if cfg.body.population:
         return _grasp_population(scene, cfg, progress)
     s = cfg.search
-    info = _info(cfg, "right")
+    info = _info(cfg, hand)
     prepared = _prepare(scene, cfg, models, info)
     if isinstance(prepared, Result):
         return prepared
@@ -114,12 +117,13 @@ def _prepare(scene: Scene, cfg: Config, models: Models | None, info: dict) -> Gr
     infeasible result saying why; ``info["timings"]["prepare_s"]`` from the models on."""
     # a body of its own shape is checked against its own reach once it is built
     shaped = cfg.body.is_set()
-    reason = check_object(scene, None if shaped else MAX_REACH_HEIGHT_M)
+    hands = 2 if cfg.search.hand == "both" else 1
+    reason = check_object(scene, None if shaped else MAX_REACH_HEIGHT_M, hands=hands)
     if reason is not None:
         return _infeasible(scene, reason, info)
     models = models or Models.load(cfg)
     if shaped:
-        reason = check_object(scene, *_reach_of(models.body))
+        reason = check_object(scene, *_reach_of(models.body), hands=hands)
         if reason is not None:
             return _infeasible(scene, reason, info)
     t0 = time.perf_counter()
@@ -136,6 +140,22 @@ def _prepare(scene: Scene, cfg: Config, models: Models | None, info: dict) -> Gr
     if reason is not None:
         return _infeasible(scene, reason, info)
     return problem
+
+
+def _two_handed(cfg: Config) -> Config:
+    """The configuration of a two-handed search (``search.hand`` = both, also where the scene
+    asked for it), checked."""
+    _check_mirrorable(cfg, "both")
+    if cfg.search.method != "flex":
+        raise ConfigError(
+            f"search.hand=both needs search.method=flex (got {cfg.search.method}): the "
+            "baselines draw one grasp per candidate"
+        )
+    if cfg.search.hand == "both":
+        return cfg
+    out = Config.from_dict(cfg.to_dict())
+    out.set("search.hand", "both", "the scene's hand: both")
+    return out
 
 
 def _check_mirrorable(cfg: Config, hand: str) -> None:
@@ -287,6 +307,7 @@ def merge_results(results: list[Result], scene: Scene) -> Result:
     metrics["div_samp_cm"] = pairwise_diversity_cm(arrays["vertices"])
     metrics.update(aggregate_posture(rows))
     metrics.update(hand_choice(rows))
+    metrics.update(two_hand_metrics(rows))
     metrics["samples"] = len(rows)
     timings: dict[str, float] = {}
     for r in results:
@@ -351,6 +372,13 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
     body, vs = problem.body, problem.body.vertex_sets
     residual = np.linalg.norm(verts[:, vs.right_hand] - hand_verts[:, vs.hand_vertex_ids], axis=-1)
     hand_residual = residual.mean(1)
+    left_residual = None
+    if problem.two_handed:  # the body's left hand on the left grasp's mirrored hand
+        left_verts = ev.left_grasp_vertices.cpu().numpy()
+        left_body = verts[:, problem.mirror_vertex[vs.right_hand]]
+        left_residual = np.linalg.norm(left_body - left_verts[:, vs.hand_vertex_ids], axis=-1).mean(
+            1
+        )
     total = searched.cpu().numpy()
     finished = ev.total.cpu().numpy()
     finite = np.isfinite(total) & np.isfinite(finished) & np.isfinite(verts).all((1, 2))
@@ -371,6 +399,7 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
         ev.joints.cpu().numpy()[finite],
         PostureModel.for_body(body),
         float(problem.scene.object_center[2]),
+        free_arm=not problem.two_handed,
     )
     sides = _object_side_cm(problem, ev.joints.cpu().numpy()[finite], outcome, finite)
     for row, pose_row, side in zip(rows, posture, sides, strict=True):
@@ -378,15 +407,24 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
         row.update(side)
         row["feasible"] = bool(row["hand_match_mm"] <= s.max_hand_residual_mm)
         row["hand"] = "right"
+    if left_residual is not None:
+        for row, mm in zip(rows, left_residual[finite] * 1000, strict=True):
+            row["left_hand_match_mm"] = float(mm)
+            row["feasible"] = bool(row["feasible"] and mm <= s.max_hand_residual_mm)
+            row["hand"] = "both"
     agg.update(aggregate_posture(posture))
     agg.update(hand_choice(rows))
+    agg.update(two_hand_metrics(rows))
     # every orientation axis-angle (radians), as body_pose and right_hand_pose
     arrays = {
         "body_pose": ev.body_pose,
         "global_orient": roma.rotmat_to_rotvec(ev.global_orient),
         "transl": ev.transl,
         "right_hand_pose": ev.hand_pose,
-        "left_hand_pose": torch.zeros_like(ev.hand_pose),  # the free hand at rest
+        # the free hand at rest, or the left grasp's fingers
+        "left_hand_pose": torch.zeros_like(ev.hand_pose)
+        if ev.left_hand_pose is None
+        else ev.left_hand_pose,
         "vertices": ev.vertices,
         "hand_vertices": ev.grasp_vertices,
         "grasp_orient": roma.rotmat_to_rotvec(ev.grasp_orient),
@@ -396,6 +434,10 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
         "pose_latent": c.pose_latent,
         "grasp_latent": c.grasp_latent,
     }
+    if problem.two_handed:
+        arrays["left_hand_vertices"] = ev.left_grasp_vertices
+        arrays["left_grasp_orient"] = roma.rotmat_to_rotvec(ev.left_grasp_orient)
+        arrays["left_grasp_transl"] = ev.left_grasp_transl
     native = body.native_parameters(ev.body_pose, ev.global_orient, ev.transl, ev.hand_pose)
     arrays.update({f"{cfg.models.backend}_{k}": v for k, v in native.items()})
     arrays = {k: v.detach().cpu().numpy()[finite].astype(np.float32) for k, v in arrays.items()}

@@ -72,11 +72,15 @@ def mapping_heads(problem: GraspProblem) -> dict[str, tuple[int, float, float, f
     gain = s.init_head_gain
     return {
         "pose_latent": (problem.pose_dim, s.scale_pose_latent, s.grad_scale_pose_latent, 1.0),
-        "grasp_latent": (problem.grasp_dim, s.scale_grasp_latent, 1.0, 1.0),
+        # one grasp latent per grasping hand
+        "grasp_latent": (problem.grasp_dim * problem.hands, s.scale_grasp_latent, 1.0, 1.0),
         "alpha": (3, s.scale_angle, 1.0, 1.0),
         "transl_xy": (2, s.scale_transl, s.grad_scale_transl, gain),
         "yaw": (1, s.scale_angle, 1.0, gain),
         "pitch_roll": (2, s.scale_angle, 1.0, gain),
+        # two hands: the left approach's rotation away from the right's mirror image
+        # (GraspProblem.left_approach); it starts at the mirror image, as yaw at its start
+        **({"alpha_left": (3, s.scale_angle, 1.0, gain)} if problem.two_handed else {}),
     }
 
 
@@ -131,10 +135,13 @@ def initial_state(problem: GraspProblem, count: int, generator: torch.Generator)
 
 def candidates_from(out: dict[str, torch.Tensor], init: InitialState) -> Candidates:
     """The mapping MLP's outputs plus the starting state, as candidate variables."""
+    alpha = out["alpha"]
+    if "alpha_left" in out:  # two hands: (B, 6), the right's approach then the left's residual
+        alpha = torch.cat([alpha, out["alpha_left"]], 1)
     return Candidates(
         pose_latent=out["pose_latent"],
         grasp_latent=out["grasp_latent"],
-        alpha=out["alpha"],
+        alpha=alpha,
         transl_xy=init.transl_xy + out["transl_xy"],
         yaw=init.yaw + out["yaw"][:, 0],
         pitch_roll=out["pitch_roll"],
