@@ -91,6 +91,7 @@ class ObjectSet(StrEnum):
     grab = "grab"
     sh3d = "sh3d"
     all = "all"
+    large = "large"
 
 
 class HandSide(StrEnum):
@@ -640,7 +641,8 @@ def bench_build_cmd(
         ObjectSet.grab,
         "--objects-from",
         help="grab (the 52 GRAB objects), sh3d (33 household objects of the furniture "
-        "libraries the grasp prior never saw) or all.",
+        "libraries the grasp prior never saw), all, or large (boxes and a basin of 25-50 cm "
+        "for two-handed grasps: --hand both).",
     ),
     rooms: int = typer.Option(
         0,

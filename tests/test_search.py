@@ -603,3 +603,47 @@ def test_the_object_side_and_hand_choice_measures():
     got = hand_choice(rows)
     assert got["left_hand_pct"] == 50.0 and got["side_hand_pct"] == pytest.approx(200 / 3)
     assert np.isnan(hand_choice(rows[3:])["side_hand_pct"])
+
+
+def test_a_two_handed_grasp_keeps_both_palms_on_a_40cm_box(models):
+    """hand: both on a 40 cm box on a table (too wide for one hand): one body, two grasps;
+    both palms end on the box, the grasps on opposite sides of the body's midline."""
+    from flexgrasp.benchmark.large import large_objects
+    from flexgrasp.scene import Scene
+
+    box = large_objects()["box_40"]
+    table = trimesh.creation.box((0.8, 0.6, 0.75))
+    table.apply_translation([0.0, 0.0, 0.375])
+    box.apply_translation([0.0, 0.0, 0.752])
+    one = grasp(Scene(box, [table], name="box"), small(), models=models)
+    assert not one.feasible and "hand: both" in one.reason  # one hand: refused, with the fix
+    scene = Scene(box, [table], name="box", hand="both")
+    cfg = small(
+        "search.latents=96",
+        "search.iters=160",
+        "search.prune_iters=[40,70,100]",
+        "search.grasp_refine_from_iter=140",
+        "search.lr_drop_iter=100",
+    )
+    result = grasp(scene, cfg, models=models)
+    assert result.info["hand"] == "both" and all(m["hand"] == "both" for m in result.sample_metrics)
+    best = result.sample_metrics[0]
+    assert best["hand_match_mm"] < 20 and best["left_hand_match_mm"] < 20
+    assert not best["free_arm_raised"] and not best["free_arm_out"]  # no arm is free
+    sk, c = models.body.skeleton, scene.object_center
+    joints = result.arrays["joints"][0]
+    hand_of = {s: joints[sk.joints[f"hand.{s}"]] for s in "LR"}
+    # both palms (the hand joints) within 8 cm of the box's surface
+    from scipy.spatial import cKDTree
+
+    gap, _ = cKDTree(box.vertices).query(np.stack([hand_of["L"], hand_of["R"]]))  # 2 cm edges
+    assert (gap < 0.08).all()
+    # one each side: the hands lie on opposite sides of the midline, along the hips' axis
+    hips = joints[[sk.joints["hip.L"], sk.joints["hip.R"]], :2]
+    right = (hips[1] - hips[0]) / np.linalg.norm(hips[1] - hips[0])
+    side = [float((hand_of[s][:2] - c[:2]) @ right) for s in "LR"]
+    assert side[0] < side[1]
+    # both hands' fingers are posed, and the left grasp is saved
+    assert np.abs(result.arrays["left_hand_pose"][0]).max() > 0
+    assert result.arrays["left_hand_vertices"].shape == result.arrays["hand_vertices"].shape
+    assert result.metrics["both_hands_pct"] >= 0

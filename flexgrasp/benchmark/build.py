@@ -139,7 +139,8 @@ def build_benchmark(
     extra = _object_set(object_set)
     _use_receptacles(all_recs, extra)
     names = [r.name for r in all_recs]
-    known_objects = ([] if object_set == "sh3d" else list(GRAB_OBJECTS)) + list(extra)
+    alone = object_set in ("sh3d", "large")
+    known_objects = ([] if alone else list(GRAB_OBJECTS)) + list(extra)
     objects = list(objects or known_objects)
     receptacles = list(receptacles or names)
     unknown = [o for o in objects if o not in known_objects] + [
@@ -238,16 +239,21 @@ def build_benchmark(
     return manifest
 
 
-OBJECT_SETS = ("grab", "sh3d", "all")
+OBJECT_SETS = ("grab", "sh3d", "all", "large")
 
 
 def _object_set(object_set: str) -> dict[str, trimesh.Trimesh]:
-    """The objects besides GRAB's of ``object_set``: none (``grab``), or the unseen
-    household objects of the furniture libraries (``sh3d``, ``all``)."""
+    """The objects besides GRAB's of ``object_set``: none (``grab``), the unseen
+    household objects of the furniture libraries (``sh3d``, ``all``), or the boxes and basin
+    of two-handed grasps (``large``, alone)."""
     if object_set not in OBJECT_SETS:
         raise BenchmarkError(f"objects must be one of {list(OBJECT_SETS)}, got '{object_set}'")
     if object_set == "grab":
         return {}
+    if object_set == "large":  # two-handed objects (search.hand=both)
+        from flexgrasp.benchmark.large import large_objects
+
+        return large_objects()
     from flexgrasp.benchmark.sh3d import unseen_objects
 
     return unseen_objects()
