@@ -633,11 +633,16 @@ def test_a_two_handed_grasp_keeps_both_palms_on_a_40cm_box(models):
     sk, c = models.body.skeleton, scene.object_center
     joints = result.arrays["joints"][0]
     hand_of = {s: joints[sk.joints[f"hand.{s}"]] for s in "LR"}
-    # both palms (the hand joints) within 8 cm of the box's surface
+    # both hands on the box: each has vertices within 1.5 cm of its surface
     from scipy.spatial import cKDTree
 
-    gap, _ = cKDTree(box.vertices).query(np.stack([hand_of["L"], hand_of["R"]]))  # 2 cm edges
-    assert (gap < 0.08).all()
+    from flexgrasp.models.base import SEGMENTS
+
+    surface = cKDTree(trimesh.sample.sample_surface(box, 40000, seed=0)[0])  # ~3 mm apart
+    verts = result.arrays["vertices"][0]
+    for s in "LR":
+        hand = verts[sk.segment_of_vertex == SEGMENTS.index(f"hand.{s}")]
+        assert surface.query(hand)[0].min() < 0.015, s
     # one each side: the hands lie on opposite sides of the midline, along the hips' axis
     hips = joints[[sk.joints["hip.L"], sk.joints["hip.R"]], :2]
     right = (hips[1] - hips[0]) / np.linalg.norm(hips[1] - hips[0])

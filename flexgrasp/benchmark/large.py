@@ -9,7 +9,6 @@ see the whole surface and not 8 corners.
 
 from __future__ import annotations
 
-import numpy as np
 import trimesh
 
 #: name -> (width, depth, height) in metres of the boxes

@@ -1,5 +1,6 @@
-"""Finishing: the kept humans' right arm brought onto the grasp, then their fingers onto the
-object, after the search. Not in the paper (``search.ablation=paper`` leaves both out).
+"""Finishing: the kept humans' right arm (both arms, for two-handed grasps) brought onto the
+grasp, then their right hand's fingers onto the object, after the search. Not in the paper
+(``search.ablation=paper`` leaves both out).
 
 Why: the search ranks bodies whose hand is a few millimetres from the grasp (the latent
 search stops there: 500 iterations, then the best 16), and the grasp prior's hands end a few
@@ -65,13 +66,18 @@ _OBJECT_NEAR_M = 0.005
 
 
 def reach_grasp(problem: GraspProblem, c: Candidates, ev: Evaluation) -> torch.Tensor:
-    """Offsets (B, Ja, 3) axis-angle (radians) to the right-arm joints of the candidates ``c``
-    (evaluated in full as ``ev``) after ``problem.reach_steps`` Adam steps (module docstring)."""
+    """Offsets (B, Ja, 3) axis-angle (radians) to the arm joints (``problem.reach_joints``) of
+    the candidates ``c`` (evaluated in full as ``ev``) after ``problem.reach_steps`` Adam
+    steps (module docstring)."""
     s, body = problem.cfg.search, problem.body
-    arm = body.right_arm_joints
+    arm = problem.reach_joints
     pose0 = ev.body_pose.detach()
     fingers = roma.rotvec_to_rotmat(ev.hand_pose.detach())
     grasp_hand = ev.grasp_vertices.detach()[:, problem.hand_model_ids]
+    left_fingers = left_hand = None
+    if problem.two_handed:  # both arms onto their grasps
+        left_fingers = roma.rotvec_to_rotmat(ev.left_hand_pose.detach())
+        left_hand = ev.left_grasp_vertices.detach()[:, problem.hand_model_ids]
     offset = torch.zeros(len(pose0), len(arm), 3, device=pose0.device, requires_grad=True)
     opt = torch.optim.Adam([offset], lr=s.reach_lr)
     w = problem.weights
@@ -83,9 +89,14 @@ def reach_grasp(problem: GraspProblem, c: Candidates, ev: Evaluation) -> torch.T
             global_orient=ev.global_orient,
             right_hand_pose=fingers,
             vertex_ids=problem.search_ids,
+            left_hand_pose=left_fingers,
         )
         verts = out.vertices + ev.transl[:, None]  # the floor contact stays where it was
         apart = hand_match_loss(verts[:, problem.pos_hand], grasp_hand, problem.hand_weights)
+        if left_hand is not None:
+            apart = apart + hand_match_loss(
+                verts[:, problem.pos_hand_left], left_hand, problem.hand_weights
+            )
         inside = obstacle_intersection_loss(problem.obstacle_sd(verts))
         loss = w["hand_match"] * apart + w["obstacle_inter"] * inside
         if body.limits is not None:

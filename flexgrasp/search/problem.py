@@ -27,7 +27,7 @@ from flexgrasp.geometry.sampling import farthest_point_sampling
 from flexgrasp.geometry.sdf import ExactSDF, SDFGrid
 from flexgrasp.models import BodyModel, load_body_model
 from flexgrasp.models.base import SEGMENTS
-from flexgrasp.models.mirror import mirror_points
+from flexgrasp.models.mirror import mirror_permutation, mirror_points
 from flexgrasp.posture import (
     EFFORT_JOINTS,
     PostureModel,
@@ -145,8 +145,9 @@ class Candidates:
 @dataclass
 class Finish:
     """What the finishing steps (:mod:`.finishing`) change in the kept humans: offsets (B, Ja,
-    3) axis-angle (radians) added to the decoded pose's right-arm joints
-    (``BodyModel.right_arm_joints``), and the finger rotations (B, Jh, 3, 3) of the body and of
+    3) axis-angle (radians) added to the decoded pose's arm joints
+    (``GraspProblem.reach_joints``: ``BodyModel.right_arm_joints``, and the left arm's with
+    two hands), and the finger rotations (B, Jh, 3, 3) of the body and of
     the grasp's hand. The pose-ground prior still reads the decoded pose."""
 
     arm_offset: torch.Tensor | None = None
@@ -228,8 +229,13 @@ class GraspProblem:
         #: fingers onto the object (0: none)
         self.reach_steps = 0 if "reach" in off else s.reach_steps
         self.contact_steps = 0 if "contact" in off else s.contact_steps
-        if self.two_handed:  # the finishing steps move the right arm and fingers only
-            self.reach_steps = self.contact_steps = 0
+        #: the body-pose joints the reach step moves: the right arm, and with two hands the
+        #: left arm too (the right's mirror partners)
+        self.reach_joints = list(self.body.right_arm_joints)
+        if self.two_handed:
+            partner = mirror_permutation(list(self.body.body_joint_names))
+            self.reach_joints += [int(partner[j]) for j in self.body.right_arm_joints]
+            self.contact_steps = 0  # the contact step closes the right hand's fingers only
         self.device = torch.device(cfg.models.device)
         obj = scene.object_mesh
         self.object_center = torch.tensor(scene.object_center, dtype=torch.float32)
@@ -491,7 +497,7 @@ class GraspProblem:
             left_fingers = left.hand_rotmat
         if finish is not None and finish.arm_offset is not None:
             pose = pose.clone()
-            pose[:, self.body.right_arm_joints] += finish.arm_offset
+            pose[:, self.reach_joints] += finish.arm_offset
         if finish is not None and finish.fingers is not None:
             fingers = finish.fingers
             hand = self.body.make_hand_model()
