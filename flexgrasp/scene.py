@@ -63,6 +63,9 @@ from flexgrasp.geometry.sampling import fibonacci_sphere
 MAX_GRIP_WIDTH_M = 0.16  # the object's smallest side must fit in the hand
 MAX_OBJECT_EXTENT_M = 0.80  # its largest side must be something one hand lifts
 MAX_TWO_HAND_WIDTH_M = 0.60  # two hands hold an object up to about shoulder width between them
+#: ``hand: auto`` takes an object with both hands when it spans more than this (m) in two
+#: directions (a box or a basin; every GRAB object spans at most 0.15 m in its second)
+TWO_HAND_SPAN_M = 0.20
 MAX_REACH_HEIGHT_M = 2.20  # the object's lowest point must be at most this high
 #: the mean adult's flat-footed reach (m, shoulder height + arm at rest): other bodies reach
 #: MAX_REACH_HEIGHT_M scaled by their own flat-footed reach over this
@@ -415,6 +418,15 @@ def _enclosed(obstacle_sd, center: np.ndarray, rays: int = 256, reach_m: float =
     return bool(hit.all())
 
 
+def needs_two_hands(scene: Scene) -> bool:
+    """Whether ``hand: auto`` grasps this object with both hands: too large for one hand
+    (:func:`check_object`), or spanning more than :data:`TWO_HAND_SPAN_M` in two directions,
+    and within what two hands hold."""
+    extents = oriented_extents(scene.object_mesh.vertices)
+    fits_two = extents[0] <= MAX_TWO_HAND_WIDTH_M and extents[-1] <= MAX_OBJECT_EXTENT_M
+    return fits_two and (extents[0] > MAX_GRIP_WIDTH_M or extents[1] > TWO_HAND_SPAN_M)
+
+
 def check_object(
     scene: Scene,
     reach_height_m: float | None = MAX_REACH_HEIGHT_M,
@@ -503,6 +515,7 @@ __all__ = [
     "check_object",
     "check_surroundings",
     "load_scene",
+    "needs_two_hands",
     "scene_from_dict",
     "validate_scene",
 ]

@@ -652,3 +652,17 @@ def test_a_two_handed_grasp_keeps_both_palms_on_a_40cm_box(models):
     assert np.abs(result.arrays["left_hand_pose"][0]).max() > 0
     assert result.arrays["left_hand_vertices"].shape == result.arrays["hand_vertices"].shape
     assert result.metrics["both_hands_pct"] >= 0
+
+
+def test_auto_takes_two_hands_for_an_object_only_two_can_hold():
+    from flexgrasp.benchmark.large import large_objects
+    from flexgrasp.data.objects import load_object
+    from flexgrasp.scene import Scene, needs_two_hands
+
+    big = large_objects()
+    assert needs_two_hands(Scene(big["box_40"], [], name="box"))
+    assert needs_two_hands(Scene(big["basin_38"], [], name="basin"))
+    assert not needs_two_hands(Scene(load_object("mug"), [], name="mug"))
+    assert not needs_two_hands(Scene(load_object("fryingpan"), [], name="pan"))  # a handle
+    wide = trimesh.creation.box((0.7, 0.7, 0.7))  # too large for two hands as well
+    assert not needs_two_hands(Scene(wide, [], name="crate"))

@@ -36,6 +36,7 @@ from flexgrasp.scene import (
     check_object,
     check_surroundings,
     load_scene,
+    needs_two_hands,
     validate_scene,
 )
 from flexgrasp.search.baselines import cmaes_search, ranking_search
@@ -77,6 +78,8 @@ def grasp(
     hand = cfg.search.hand or scene.hand or "right"
     if hand == "left":
         return _grasp_left(scene, cfg, models, progress)
+    if hand == "auto" and needs_two_hands(scene):
+        hand = "both"
     if hand == "auto":
         return _grasp_auto(scene, cfg, models, progress)
     if hand == "both":
@@ -154,7 +157,7 @@ def _two_handed(cfg: Config) -> Config:
     if cfg.search.hand == "both":
         return cfg
     out = Config.from_dict(cfg.to_dict())
-    out.set("search.hand", "both", "the scene's hand: both")
+    out.set("search.hand", "both", "hand: both (the scene's, or auto for a large object)")
     return out
 
 
