@@ -163,6 +163,8 @@ def instance_metrics(
 
 #: |lateral offset| (cm) beyond which the object counts as on one side of a body
 SIDE_OFFSET_CM = 30.0
+#: a hand holding an object this far (cm) past the body's midline reaches across the body
+CROSS_REACH_CM = 10.0
 
 
 def object_right_cm(
@@ -179,20 +181,29 @@ def hand_choice(rows: Sequence[dict]) -> dict[str, float]:
     """Which hand the samples grasp with: ``left_hand_pct`` of all, and ``side_hand_pct``, of
     the samples whose object lay more than :data:`SIDE_OFFSET_CM` to one side of the body at
     the start of its search (``start_object_right_cm``), the share grasping with the hand on
-    that side (NaN where none did). Rows without a hand count as right-handed; two-handed
-    rows do not count (NaN when all are)."""
+    that side (NaN where none did); ``cross_reach_pct``, the share whose object lies, at the
+    end, more than :data:`CROSS_REACH_CM` past the body's midline on the other side from the
+    grasping hand (a reach across the body). Rows without a hand count as right-handed;
+    two-handed rows do not count (NaN when all are)."""
     rows = [r for r in rows if r.get("hand", "right") in ("right", "left")]  # not two-handed
     if not rows:
-        return {"left_hand_pct": math.nan, "side_hand_pct": math.nan}
+        return {"left_hand_pct": math.nan, "side_hand_pct": math.nan, "cross_reach_pct": math.nan}
     left = [r.get("hand", "right") == "left" for r in rows]
     sided = [
         (r["start_object_right_cm"] < 0) == is_left
         for r, is_left in zip(rows, left, strict=True)
         if abs(r.get("start_object_right_cm", 0.0)) > SIDE_OFFSET_CM
     ]
+    # at the end: the object more than CROSS_REACH_CM past the midline, away from the hand
+    crossed = [
+        (r["object_right_cm"] if is_left else -r["object_right_cm"]) > CROSS_REACH_CM
+        for r, is_left in zip(rows, left, strict=True)
+        if "object_right_cm" in r
+    ]
     return {
         "left_hand_pct": 100.0 * float(np.mean(left)),
         "side_hand_pct": 100.0 * float(np.mean(sided)) if sided else math.nan,
+        "cross_reach_pct": 100.0 * float(np.mean(crossed)) if crossed else math.nan,
     }
 
 

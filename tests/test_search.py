@@ -594,14 +594,15 @@ def test_the_object_side_and_hand_choice_measures():
         np.zeros((2, 2)), np.array([[-1.0, 0], [-2.0, 0]]), np.array([-0.5, 0.3])
     )
     assert np.allclose(right, 50.0)
-    rows = [
-        {"hand": "left", "start_object_right_cm": -40.0},  # object left, left hand: on its side
-        {"hand": "right", "start_object_right_cm": -35.0},  # object left, right hand: not
-        {"hand": "right", "start_object_right_cm": 60.0},  # object right, right hand
-        {"hand": "left", "start_object_right_cm": 10.0},  # ahead: not counted
+    rows = [  # at the start: left, its hand; left, the other hand; right; ahead (not counted)
+        {"hand": "left", "start_object_right_cm": -40.0, "object_right_cm": -30.0},
+        {"hand": "right", "start_object_right_cm": -35.0, "object_right_cm": -20.0},  # across
+        {"hand": "right", "start_object_right_cm": 60.0, "object_right_cm": 40.0},
+        {"hand": "left", "start_object_right_cm": 10.0, "object_right_cm": 5.0},  # in front
     ]
     got = hand_choice(rows)
     assert got["left_hand_pct"] == 50.0 and got["side_hand_pct"] == pytest.approx(200 / 3)
+    assert got["cross_reach_pct"] == 25.0
     assert np.isnan(hand_choice(rows[3:])["side_hand_pct"])
 
 

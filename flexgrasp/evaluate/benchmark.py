@@ -393,7 +393,8 @@ def aggregate_rows(rows: list[dict], subsets: list[np.ndarray]) -> dict:
 
 
 def hand_choice_rows(done: list[dict]) -> dict[str, float]:
-    """:func:`~flexgrasp.metrics.hand_choice` over all kept samples, and
+    """:func:`~flexgrasp.metrics.hand_choice` over all kept samples (the hand-choice shares,
+    the reaches across the body), and
     ``top1_side_hand_pct``: of the instances whose best sample started with the object more
     than 30 cm to one side, the share grasping it with the hand on that side (NaN where none
     did, or the rows predate the measure)."""

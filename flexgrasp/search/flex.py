@@ -67,17 +67,26 @@ class _Track:
         self.last = self.last[idx]
 
 
-def _track(problem: GraspProblem) -> _Track:
-    """The starting state of one problem, drawn from its ``search.seed`` alone."""
-    s, dev = problem.cfg.search, problem.device
+def draw_starts(problem: GraspProblem, count: int) -> tuple[torch.Tensor, InitialState]:
+    """The latents z (count, Dz) and starting states FLEX draws for ``problem`` from its
+    ``search.seed``: the first ``count`` of its own draws when ``count`` is its
+    ``search.latents``."""
+    s = problem.cfg.search
     gen = torch.Generator().manual_seed(s.seed)
-    z = torch.randn(s.latents, s.z_dim, generator=gen)
+    z = torch.randn(count, s.z_dim, generator=gen)
+    return z, initial_state(problem, count, gen)
+
+
+def _track(problem: GraspProblem, start: tuple[torch.Tensor, InitialState] | None = None) -> _Track:
+    """The starting state of one problem: ``start`` (z, states), else drawn from its
+    ``search.seed`` alone; the mapping MLP always from its seed."""
+    s, dev = problem.cfg.search, problem.device
+    z, init = start if start is not None else draw_starts(problem, s.latents)
     net = seeded_mapping_net(problem)
-    init = initial_state(problem, s.latents, gen)
     z = nn.Parameter(z.to(dev))
     with torch.no_grad():
         start = candidates_from(net(z), init).detach()
-    return _Track(problem, z, net, init, start, torch.zeros(s.latents, device=dev))
+    return _Track(problem, z, net, init, start, torch.zeros(len(z), device=dev))
 
 
 def flex_search(problem: GraspProblem, progress: Progress | None = None) -> SearchOutcome:
@@ -88,14 +97,17 @@ def flex_search(problem: GraspProblem, progress: Progress | None = None) -> Sear
 
 
 def flex_search_joint(
-    problems: list[GraspProblem], progress: Progress | None = None
+    problems: list[GraspProblem],
+    progress: Progress | None = None,
+    starts: list[tuple[torch.Tensor, InitialState]] | None = None,
 ) -> list[SearchOutcome]:
     """FLEX over several problems at once (the iteration schedule, learning rates and
-    ``search.keep`` of the first; each its own ``search.latents`` and ``search.seed``).
-    Pruning and the final choice of ``keep`` rank the candidates of all problems together;
-    returns one outcome per problem, holding that problem's share of the kept (maybe none)."""
+    ``search.keep`` of the first; each its own ``search.latents`` and ``search.seed``, or
+    its latents and starting states in ``starts``). Pruning and the final choice of ``keep``
+    rank the candidates of all problems together; returns one outcome per problem, holding
+    that problem's share of the kept (maybe none)."""
     s = problems[0].cfg.search
-    tracks = [_track(p) for p in problems]
+    tracks = [_track(p, None if starts is None else starts[i]) for i, p in enumerate(problems)]
     opt = torch.optim.Adam(
         [{"params": [t.z], "lr": s.lr_z} for t in tracks]
         + [{"params": list(t.net.parameters()), "lr": s.lr_mlp} for t in tracks]
@@ -146,4 +158,4 @@ def flex_search_joint(
     return finish_joint(final, history, interrupted, iterations=it + 1 if history else 0)
 
 
-__all__ = ["flex_search", "flex_search_joint"]
+__all__ = ["draw_starts", "flex_search", "flex_search_joint"]

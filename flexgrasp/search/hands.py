@@ -18,11 +18,12 @@ import dataclasses
 import numpy as np
 import torch
 
-from flexgrasp.metrics import hand_choice
+from flexgrasp.metrics import hand_choice, object_right_cm
 from flexgrasp.models import BodyModel
 from flexgrasp.models.mirror import mirror_faces, mirror_points, mirror_pose, mirror_rotvec
 from flexgrasp.result import Result
 from flexgrasp.scene import Scene
+from flexgrasp.search.start import InitialState
 
 
 def mirror_result(result: Result, scene: Scene, body: BodyModel, plane_x: float) -> Result:
@@ -74,3 +75,28 @@ def mirror_result(result: Result, scene: Scene, body: BodyModel, plane_x: float)
         metrics={**result.metrics, **hand_choice(samples)},
         info=info,
     )
+
+
+def split_by_side(
+    z: torch.Tensor,
+    init: InitialState,
+    rest_hips_xy: np.ndarray,
+    object_xy: np.ndarray,
+    plane_x: float,
+) -> tuple[tuple[torch.Tensor, InitialState], tuple[torch.Tensor, InitialState]]:
+    """Starting candidates (latents z (N, Dz), states) shared out between the hands
+    (``hand: auto``): a candidate whose start has the object on its left grasps with the
+    left hand, as a person does, the others with the right. Returns (right's, left's); the
+    left's states reflected into the mirrored scene (x -> 2 plane_x - x, yaw -> -yaw: a body
+    facing (sin yaw, -cos yaw) mirrors to one facing its reflection)."""
+    yaw = init.yaw.detach().cpu().double().numpy()
+    rot = np.stack([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]).transpose(2, 0, 1)
+    turned = np.einsum("bij,hj->bhi", rot, rest_hips_xy)  # (N, 2 hips, 2): left, right
+    pelvis = init.transl_xy.detach().cpu().double().numpy() + turned.mean(1)
+    left = object_right_cm(pelvis, turned[:, 1] - turned[:, 0], object_xy) < 0
+    li = torch.as_tensor(np.flatnonzero(left), device=init.yaw.device)
+    ri = torch.as_tensor(np.flatnonzero(~left), device=init.yaw.device)
+    mirrored = init.index(li)
+    xy = mirrored.transl_xy.clone()
+    xy[:, 0] = 2 * plane_x - xy[:, 0]
+    return (z[ri.cpu()], init.index(ri)), (z[li.cpu()], InitialState(xy, -mirrored.yaw))

@@ -41,8 +41,8 @@ from flexgrasp.scene import (
 )
 from flexgrasp.search.baselines import cmaes_search, ranking_search
 from flexgrasp.search.finishing import finish
-from flexgrasp.search.flex import flex_search, flex_search_joint
-from flexgrasp.search.hands import mirror_result
+from flexgrasp.search.flex import draw_starts, flex_search, flex_search_joint
+from flexgrasp.search.hands import mirror_result, split_by_side
 from flexgrasp.search.outcome import Progress, SearchOutcome
 from flexgrasp.search.problem import LOSS_TERMS, GraspProblem, Models
 
@@ -189,10 +189,11 @@ def _grasp_auto(
     scene: Scene, cfg: Config, models: Models | None, progress: Progress | None
 ) -> Result:
     """Both hands at once: the right hand's problem in the scene and the left hand's in its
-    mirror image (:func:`_grasp_left`), ``search.latents`` split between them (the right
-    takes the odd one; the left draws with ``search.seed + 1``), one FLEX search whose pruning
-    ranks them together (:func:`.flex.flex_search_joint`); the kept humans merged best first,
-    each with its ``hand``."""
+    mirror image (:func:`_grasp_left`). The ``search.latents`` starting candidates are drawn
+    as for one hand and shared out by the side the object lies on at each one's start
+    (:func:`.hands.split_by_side`); one FLEX search whose pruning ranks them together
+    (:func:`.flex.flex_search_joint`; the left's mapping MLP from ``search.seed + 1``); the
+    kept humans merged best first, each with its ``hand``."""
     _check_mirrorable(cfg, "auto")
     s = cfg.search
     if s.method != "flex":
@@ -210,8 +211,7 @@ def _grasp_auto(
         c.search.latents, c.search.seed = latents, seed % 2**32
         return c
 
-    right_cfg = side("right", (s.latents + 1) // 2, s.seed)
-    left_cfg = side("left", s.latents // 2, s.seed + 1)
+    right_cfg = side("right", s.latents, s.seed)
     info = _info(cfg, "auto")
     info["mirror_plane_x"] = plane
     models = models or Models.load(right_cfg)
@@ -219,11 +219,16 @@ def _grasp_auto(
     if isinstance(prepared, Result):
         return prepared
     t0 = time.perf_counter()
+    z, init = draw_starts(prepared, s.latents)
+    right, left = split_by_side(z, init, prepared.rest_hips_xy, scene.object_center[:2], plane)
+    left_cfg = side("left", len(left[0]), s.seed + 1)
+    right_cfg.search.latents = len(right[0])  # the prepared problem's own configuration
     # the mirror image has the scene's free space, so its checks are the scene's
     mirrored = GraspProblem(scene.mirrored(plane), models, left_cfg)
     info["timings"]["prepare_s"] = round(info["timings"]["prepare_s"] + time.perf_counter() - t0, 3)
+    info["latents_per_hand"] = {"right": len(right[0]), "left": len(left[0])}
     t1 = time.perf_counter()
-    outcomes = flex_search_joint([prepared, mirrored], progress)
+    outcomes = flex_search_joint([prepared, mirrored], progress, starts=[right, left])
     info["timings"]["search_s"] = round(time.perf_counter() - t1, 3)
     t2 = time.perf_counter()
     results = []
