@@ -612,7 +612,7 @@ def test_a_two_handed_grasp_keeps_both_palms_on_a_40cm_box(models):
     from flexgrasp.benchmark.large import large_objects
     from flexgrasp.scene import Scene
 
-    box = large_objects()["box_40"]
+    box = large_objects()["box40"]
     table = trimesh.creation.box((0.8, 0.6, 0.75))
     table.apply_translation([0.0, 0.0, 0.375])
     box.apply_translation([0.0, 0.0, 0.752])
@@ -661,8 +661,8 @@ def test_auto_takes_two_hands_for_an_object_only_two_can_hold():
     from flexgrasp.scene import Scene, needs_two_hands
 
     big = large_objects()
-    assert needs_two_hands(Scene(big["box_40"], [], name="box"))
-    assert needs_two_hands(Scene(big["basin_38"], [], name="basin"))
+    assert needs_two_hands(Scene(big["box40"], [], name="box"))
+    assert needs_two_hands(Scene(big["basin38"], [], name="basin"))
     assert not needs_two_hands(Scene(load_object("mug"), [], name="mug"))
     assert not needs_two_hands(Scene(load_object("fryingpan"), [], name="pan"))  # a handle
     wide = trimesh.creation.box((0.7, 0.7, 0.7))  # too large for two hands as well

@@ -348,3 +348,12 @@ def test_a_rigged_left_hand_grasp_bends_the_left_fingers(anny_body, tmp_path):
     (path,) = export_rigged(tmp_path / "left", out_dir=tmp_path)
     up = arrays["vertices"][0] @ Z_UP_TO_Y_UP[:3, :3].T
     assert np.abs(skinned_vertices(path) - up).max() < 1e-3
+
+
+def test_the_viewer_labels_say_which_hand_grasps():
+    from flexgrasp.viewer.browser import _sample_text
+
+    row = {"loss": 0.5, "metrics": {"hand": "left", "hand_match_mm": 3.0}}
+    assert "left hand" in _sample_text(0, row)
+    assert "both hands" in _sample_text(1, {"loss": 0.5, "metrics": {"hand": "both"}})
+    assert "hand" not in _sample_text(2, {"loss": 0.5, "metrics": {"hand": "right"}})

@@ -152,6 +152,9 @@ def build_benchmark(
             f"{known_objects}; "
             f"receptacles ({furniture}): {names}"
         )
+    joined = [o for o in objects if "_" in o]
+    if joined:  # an instance's key joins object, receptacle and orientation with "_"
+        raise BenchmarkError(f"object names may not contain '_': {joined}")
     jobs = [(seed, o, r, ori) for r in receptacles for o in objects for ori in ORIENTATIONS]
     rows: list[dict] = []
     done = 0

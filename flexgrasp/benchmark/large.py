@@ -11,17 +11,18 @@ from __future__ import annotations
 
 import trimesh
 
-#: name -> (width, depth, height) in metres of the boxes
+#: name -> (width, depth, height) in metres of the boxes (names without "_": a benchmark
+#: instance's key joins object, receptacle and orientation with it)
 LARGE_BOXES: dict[str, tuple[float, float, float]] = {
-    "box_25": (0.25, 0.20, 0.18),
-    "box_30": (0.30, 0.22, 0.20),
-    "box_35": (0.35, 0.25, 0.25),
-    "box_40": (0.40, 0.30, 0.24),
-    "box_50": (0.50, 0.35, 0.30),
-    "crate_45": (0.45, 0.32, 0.22),
+    "box25": (0.25, 0.20, 0.18),
+    "box30": (0.30, 0.22, 0.20),
+    "box35": (0.35, 0.25, 0.25),
+    "box40": (0.40, 0.30, 0.24),
+    "box50": (0.50, 0.35, 0.30),
+    "crate45": (0.45, 0.32, 0.22),
 }
 #: a round basin: outer diameter, height (m)
-BASIN = ("basin_38", 0.38, 0.14)
+BASIN = ("basin38", 0.38, 0.14)
 EDGE_M = 0.02
 
 

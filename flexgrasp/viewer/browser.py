@@ -22,6 +22,8 @@ from flexgrasp.viz.render import OBJECT_RGB, OBSTACLE_RGB, distinct_colors, rgb
 def _sample_text(k: int, row: dict) -> str:
     m = row.get("metrics", {})
     parts = [f"#{k}", f"loss {row.get('loss', float('nan')):.3f}"]
+    if m.get("hand", "right") != "right":  # the paper's right hand goes without saying
+        parts.insert(1, f"{m['hand']} hand" if m["hand"] != "both" else "both hands")
     if "hand_match_mm" in m:
         parts.append(f"hands {m['hand_match_mm']:.1f} mm")
     if "obj_contact_pct" in m:
@@ -42,11 +44,13 @@ def _sample_table(meshes: ResultMeshes) -> str:
         ("obst_penet_pct", "metrics"),
         ("hand_match_mm", "metrics"),
     ]
-    lines = ["| # | " + " | ".join(c for c, _ in cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    head = "| # | hand | " + " | ".join(c for c, _ in cols) + " |"
+    lines = [head, "|---" * (len(cols) + 2) + "|"]
     for k, row in enumerate(meshes.rows):
         vals = [row.get(c) if g is None else row.get(g, {}).get(c) for c, g in cols]
+        hand = row.get("metrics", {}).get("hand", "right")
         lines.append(
-            f"| {k} | " + " | ".join("-" if v is None else f"{v:.4g}" for v in vals) + " |"
+            f"| {k} | {hand} | " + " | ".join("-" if v is None else f"{v:.4g}" for v in vals) + " |"
         )
     return "\n".join(lines)
 
