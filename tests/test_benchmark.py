@@ -293,3 +293,4 @@ def test_run_labels_tell_settings_apart():
     assert run_label(Config().with_overrides(["search.ablation=no_obstacle"])) == "flex-no_obstacle"
     assert run_label(Config().with_preset("fast")) == "flex N=128 it=250"
     assert run_label(Config().with_overrides(["search.hand=left"])) == "flex left hand"
+    assert run_label(Config().with_overrides(["search.hand=both"])) == "flex both hands"

@@ -39,6 +39,7 @@ from flexgrasp.metrics import (
     hand_choice,
     human_to_obstacle_sd,
     object_to_human_sd,
+    two_hand_metrics,
 )
 from flexgrasp.models import load_body_model
 from flexgrasp.pool import WorkerPool
@@ -86,8 +87,8 @@ def run_label(cfg: Config) -> str:
     label = s.method if s.ablation == "none" else f"{s.method}-{s.ablation}"
     if s.method == "flex" and (s.latents, s.iters) != (500, 500):
         label += f" N={s.latents} it={s.iters}"
-    if s.hand in ("left", "auto"):
-        label += f" {s.hand} hand"
+    if s.hand in ("left", "auto", "both"):
+        label += {"left": " left hand", "auto": " auto hand", "both": " both hands"}[s.hand]
     return label
 
 
@@ -376,6 +377,7 @@ def aggregate_rows(rows: list[dict], subsets: list[np.ndarray]) -> dict:
     out["div_all_cm"] = div_all_cm(subsets)
     out.update(aggregate_posture_rows(done))
     out.update(hand_choice_rows(done))
+    out.update(two_hand_metrics(samples))  # two-handed runs: the left hand, both on
     out["seconds_per_instance"] = float(np.mean([r["seconds"] for r in done])) if done else math.nan
     out["instances"] = len(done)
     out["infeasible"] = sum(1 for r in rows if not r.get("feasible", False))
