@@ -515,9 +515,13 @@ def bench_label(manifest: dict) -> str:
         label.append(f"{manifest['rooms']} rooms")
     objects = manifest.get("object_set", "grab")
     text = " + ".join(label) or "no furniture"
-    return (
-        text + {"grab": "", "sh3d": ", unseen objects", "all": ", GRAB + unseen objects"}[objects]
-    )
+    said = {
+        "grab": "",
+        "sh3d": ", unseen objects",
+        "all": ", GRAB + unseen objects",
+        "large": ", large objects",
+    }
+    return text + said.get(objects, f", {objects} objects")
 
 
 def plot_by_faces(bench, rows: list[dict], path: Path) -> None:
