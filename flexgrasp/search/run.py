@@ -202,7 +202,7 @@ def _grasp_auto(
             "both hands' candidates together; run --hand right and --hand left instead"
         )
     if s.latents < 2:
-        raise ConfigError("search.hand=auto splits search.latents between the hands: use >= 2")
+        raise ConfigError("search.hand=auto shares search.latents out between the hands: use >= 2")
     plane = float(scene.object_center[0])
 
     def side(hand: str, latents: int, seed: int) -> Config:
@@ -237,6 +237,8 @@ def _grasp_auto(
             continue
         one = finalize(problem, outcome, {"timings": {}})
         results.append(mirror_result(one, scene, models.body, plane) if mirror else one)
+    if not results:  # no candidate at all (search.keep = 0 cannot be set; kept for safety)
+        return _infeasible(scene, "the search kept no candidate", info)
     merged = merge_results(results, scene)
     info["timings"]["finalize_s"] = round(time.perf_counter() - t2, 3)
     for k, v in merged.info.get("timings", {}).items():
