@@ -396,6 +396,12 @@ class AnnyBody(BodyModel):
     def right_wrist_frame(self, output: ModelOutput):
         return output.joint_frames[:, self._wrist], output.joints[:, self._wrist]
 
+    def left_wrist_frame(self, output: ModelOutput):
+        # the wrist bones' rest frames are exact mirror images (models/mirror.py): the
+        # mirrored hand at the left wrist's frame lies on the body's left hand (0.13 mm mean)
+        left = self.layer.bone_labels.index("wrist.L")
+        return output.joint_frames[:, left], output.joints[:, left]
+
     def mirror_frames(self, names: list[str]) -> torch.Tensor:
         # the neck bones' rest frames are rolled 1-4 deg off the mirror (models/mirror.py)
         layer = self.layer

@@ -290,6 +290,11 @@ class BodyModel(MeshModel):
         """(R (B, 3, 3), t (B, 3)): the paired hand model's global orientation and translation
         that put its vertices on this posed body's right hand."""
 
+    def left_wrist_frame(self, output: ModelOutput) -> tuple[torch.Tensor, torch.Tensor]:
+        """The same for the left hand and the mirrored hand model (``MirroredHand`` of
+        :meth:`make_hand_model`), posed with ``left_hand_pose``'s fingers."""
+        raise ConfigError(f"{type(self).__name__} has no left wrist frame yet: use anny")
+
     @abstractmethod
     def make_hand_model(self) -> HandModel:
         """The hand model paired with this body (same shape, same finger joints)."""

@@ -207,17 +207,27 @@ def _tangent_planes(
     return at, torch.as_tensor(sd).to(at), torch.as_tensor(grad).to(at)
 
 
-def _close_body_fingers(problem: GraspProblem, ev: Evaluation) -> torch.Tensor:
-    """:func:`close_fingers` for the bodies evaluated in full as ``ev``, at their own wrists."""
+def _close_body_fingers(problem: GraspProblem, ev: Evaluation, left: bool = False) -> torch.Tensor:
+    """:func:`close_fingers` for the bodies evaluated in full as ``ev``, at their own wrists
+    (left: the left hand of a two-handed grasp, as the mirrored hand model)."""
     body = problem.body
     fingers = roma.rotvec_to_rotmat(ev.hand_pose.detach())
+    left_fingers = None
+    if ev.left_hand_pose is not None:
+        left_fingers = roma.rotvec_to_rotmat(ev.left_hand_pose.detach())
     with torch.no_grad():
-        out = body(ev.body_pose, global_orient=ev.global_orient, right_hand_pose=fingers)
-        wrist_rot, wrist_pos = body.right_wrist_frame(out)
+        out = body(
+            ev.body_pose,
+            global_orient=ev.global_orient,
+            right_hand_pose=fingers,
+            left_hand_pose=left_fingers,
+        )
+        frame = body.left_wrist_frame if left else body.right_wrist_frame
+        wrist_rot, wrist_pos = frame(out)
     margin = problem.cfg.geometry.obstacle_margin_m  # the obstacles' own surface, not thickened
     return close_fingers(
-        body.make_hand_model(),
-        fingers,
+        problem.left_hand_model if left else body.make_hand_model(),
+        left_fingers if left else fingers,
         wrist_rot,
         wrist_pos + ev.transl,
         ExactSDF([problem.scene.object_mesh], margin_m=0.0),
@@ -249,6 +259,8 @@ def finish(
     if problem.contact_steps:
         t0 = time.perf_counter()
         done.fingers = _close_body_fingers(problem, ev)
+        if problem.two_handed:
+            done.left_fingers = _close_body_fingers(problem, ev, left=True)
         with torch.no_grad():
             ev = problem.evaluate(c, refine_iters=refine_iters, full=True, finish=done)
         timings["contact_s"] = round(time.perf_counter() - t0, 3)

@@ -152,6 +152,8 @@ class Finish:
 
     arm_offset: torch.Tensor | None = None
     fingers: torch.Tensor | None = None
+    #: two hands: the left hand's finger rotations (B, Jh, 3, 3), in the mirror-image joints
+    left_fingers: torch.Tensor | None = None
 
 
 @dataclass
@@ -235,7 +237,6 @@ class GraspProblem:
         if self.two_handed:
             partner = mirror_permutation(list(self.body.body_joint_names))
             self.reach_joints += [int(partner[j]) for j in self.body.right_arm_joints]
-            self.contact_steps = 0  # the contact step closes the right hand's fingers only
         self.device = torch.device(cfg.models.device)
         obj = scene.object_mesh
         self.object_center = torch.tensor(scene.object_center, dtype=torch.float32)
@@ -245,6 +246,8 @@ class GraspProblem:
         self.left_grasp_prior = self.left_object_code = None
         if self.two_handed:
             self.left_grasp_prior = MirroredGraspPrior(self.grasp_prior)
+            #: the left grasp's hand (the mirror image of the right hand model)
+            self.left_hand_model = self.left_grasp_prior.hand
             self.left_object_code = self.left_grasp_prior.prepare(
                 np.asarray(obj.vertices, dtype=np.float32), np.asarray(obj.faces)
             )
@@ -495,6 +498,15 @@ class GraspProblem:
                 refine_iters=refine_iters,
             )
             left_fingers = left.hand_rotmat
+            if finish is not None and finish.left_fingers is not None:
+                left_fingers = finish.left_fingers
+                ids = None if full else self.hand_model_ids
+                at_wrist = self.left_hand_model(
+                    left_fingers, left.global_orient, left.transl, vertex_ids=ids
+                )
+                left = Grasp(
+                    left.global_orient, left.transl, at_wrist.vertices, hand_rotmat=left_fingers
+                )
         if finish is not None and finish.arm_offset is not None:
             pose = pose.clone()
             pose[:, self.reach_joints] += finish.arm_offset
