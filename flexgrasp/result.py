@@ -217,7 +217,9 @@ class Result:
             )
             # the loss that ranks them (the search's, before the finishing steps)
             rank_loss = self.losses.get("search_total", self.losses["total"])[j]
-            labels.append(f"#{j} loss {rank_loss:.3f}, hands {hm:.1f} mm")
+            hand = self.sample_metrics[j].get("hand", "right") if self.sample_metrics else "right"
+            said = {"left": ", left hand", "both": ", both hands"}.get(hand, "")
+            labels.append(f"#{j} loss {rank_loss:.3f}, hands {hm:.1f} mm{said}")
         # a population shows every body in the overview: their heights differ
         together = min(len(self), 16) if "body_shapes" in self.info else 5
         preview_image(
