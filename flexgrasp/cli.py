@@ -292,6 +292,17 @@ def _run_grasp(scene_path: Path, out: Path, cfg: Config) -> int:
             f"{m['needless_toes_pct']:.0f} %, needless crouch {m['needless_crouch_pct']:.0f} %, "
             f"free arm out {m['free_arm_out_pct']:.0f} %, REBA {m['reba_mean']:.1f}"
         )
+        hands = [s.get("hand", "right") for s in result.sample_metrics]
+        if "left_hand_match_mm" in m:  # two hands
+            console.print(
+                f"two hands: left hand {m['left_hand_match_mm']:.1f} mm from its grasp, both "
+                f"within 10 mm in {m['both_hands_pct']:.0f} %"
+            )
+        elif "left" in hands:
+            console.print(
+                f"hands: {hands.count('left')} of {len(hands)} grasp with the left hand, "
+                f"{m.get('cross_reach_pct', float('nan')):.0f} % reach across the body"
+            )
     console.print(
         f"wrote {out}/: "
         + ", ".join(sorted({p.name for p in files if not p.name.startswith("sample_")}))
