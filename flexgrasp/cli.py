@@ -187,8 +187,8 @@ _SEARCH_OPTIONS = {
     "hand": typer.Option(
         None,
         "--hand",
-        help="The grasping hand: right, left or auto (both searched, ranked together; "
-        "default: the scene's hand:, else right).",
+        help="The grasping hand: right, left, auto (either, searched and ranked together) "
+        "or both (a two-handed grasp); default: the scene's hand:, else right.",
     ),
     "device": typer.Option(None, "--device", help="cpu (default) or cuda."),
     "config": typer.Option(None, "--config", help="YAML configuration file."),

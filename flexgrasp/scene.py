@@ -96,7 +96,7 @@ class Scene:
     #: the body's shape the scene asks for, as the configuration's ``body`` section (keys
     #: age_years, height_m, weight_kg, gender); the configuration's own values win
     body: dict[str, float] = field(default_factory=dict)
-    #: the grasping hand the scene asks for ("right", "left" or "auto"; None: the configuration's
+    #: the grasping hand the scene asks for (:data:`HANDS`; None: the configuration's
     #: ``search.hand``, else right); the configuration's own value wins
     hand: str | None = None
 

@@ -87,8 +87,7 @@ def run_label(cfg: Config) -> str:
     label = s.method if s.ablation == "none" else f"{s.method}-{s.ablation}"
     if s.method == "flex" and (s.latents, s.iters) != (500, 500):
         label += f" N={s.latents} it={s.iters}"
-    if s.hand in ("left", "auto", "both"):
-        label += {"left": " left hand", "auto": " auto hand", "both": " both hands"}[s.hand]
+    label += {"left": " left hand", "auto": " auto hand", "both": " both hands"}.get(s.hand, "")
     return label
 
 

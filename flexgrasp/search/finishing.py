@@ -1,5 +1,5 @@
-"""Finishing: the kept humans' right arm (both arms, for two-handed grasps) brought onto the
-grasp, then their right hand's fingers onto the object, after the search. Not in the paper
+"""Finishing: the kept humans' right arm brought onto the grasp, then their fingers onto the
+object, after the search (both arms and both hands for two-handed grasps). Not in the paper
 (``search.ablation=paper`` leaves both out).
 
 Why: the search ranks bodies whose hand is a few millimetres from the grasp (the latent

@@ -77,6 +77,19 @@ def mirror_result(result: Result, scene: Scene, body: BodyModel, plane_x: float)
     )
 
 
+def object_right_at_start_cm(
+    transl_xy: torch.Tensor, yaw: torch.Tensor, rest_hips_xy: np.ndarray, object_xy: np.ndarray
+) -> np.ndarray:
+    """:func:`~flexgrasp.metrics.object_right_cm` of bodies at their starting state: the rest
+    body (hips ``rest_hips_xy`` (2, 2), left then right) turned by ``yaw`` (B,) and moved by
+    ``transl_xy`` (B, 2); pitch and roll left out."""
+    yaw = yaw.detach().cpu().double().numpy()
+    rot = np.stack([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]).transpose(2, 0, 1)
+    turned = np.einsum("bij,hj->bhi", rot, rest_hips_xy)  # (B, 2 hips, 2)
+    pelvis = transl_xy.detach().cpu().double().numpy() + turned.mean(1)
+    return object_right_cm(pelvis, turned[:, 1] - turned[:, 0], object_xy)
+
+
 def split_by_side(
     z: torch.Tensor,
     init: InitialState,
@@ -89,11 +102,7 @@ def split_by_side(
     left hand, as a person does, the others with the right. Returns (right's, left's); the
     left's states reflected into the mirrored scene (x -> 2 plane_x - x, yaw -> -yaw: a body
     facing (sin yaw, -cos yaw) mirrors to one facing its reflection)."""
-    yaw = init.yaw.detach().cpu().double().numpy()
-    rot = np.stack([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]).transpose(2, 0, 1)
-    turned = np.einsum("bij,hj->bhi", rot, rest_hips_xy)  # (N, 2 hips, 2): left, right
-    pelvis = init.transl_xy.detach().cpu().double().numpy() + turned.mean(1)
-    left = object_right_cm(pelvis, turned[:, 1] - turned[:, 0], object_xy) < 0
+    left = object_right_at_start_cm(init.transl_xy, init.yaw, rest_hips_xy, object_xy) < 0
     li = torch.as_tensor(np.flatnonzero(left), device=init.yaw.device)
     ri = torch.as_tensor(np.flatnonzero(~left), device=init.yaw.device)
     mirrored = init.index(li)

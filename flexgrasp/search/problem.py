@@ -22,12 +22,12 @@ import torch
 from scipy.spatial import cKDTree
 
 from flexgrasp.config import Config
-from flexgrasp.geometry.rotations import as_rotmat
+from flexgrasp.geometry.rotations import as_rotmat, axis_rotation
 from flexgrasp.geometry.sampling import farthest_point_sampling
 from flexgrasp.geometry.sdf import ExactSDF, SDFGrid
 from flexgrasp.models import BodyModel, load_body_model
 from flexgrasp.models.base import SEGMENTS
-from flexgrasp.models.mirror import mirror_permutation, mirror_points
+from flexgrasp.models.mirror import mirror_permutation, mirror_points, mirror_rotmat
 from flexgrasp.posture import (
     EFFORT_JOINTS,
     PostureModel,
@@ -301,10 +301,13 @@ class GraspProblem:
         self.hand_model_ids = torch.as_tensor(vs.hand_vertex_ids[hand_pos], device=self.device)
         w = np.where(np.isin(hand_pos, vs.wrist), wrist_weight, 1.0)
         self.hand_weights = torch.as_tensor(w, dtype=torch.float32, device=self.device)
-        # the body's left hand: the mirror images of its right-hand vertices (the rest mesh is
-        # symmetric about x = 0 to 0.3 mm), matched to the same vertices of the mirrored hand
-        self.mirror_vertex = cKDTree(rest).query(mirror_points(rest))[1]
-        self.left_hand_body_ids = self.mirror_vertex[self.hand_body_ids]
+        left = []
+        if self.two_handed:
+            # the body's left hand: the mirror images of its right-hand vertices (the rest mesh
+            # is symmetric about x = 0 to 0.3 mm), matched to the same vertices of the
+            # mirrored hand
+            self.mirror_vertex = cKDTree(rest).query(mirror_points(rest))[1]
+            left = [self.mirror_vertex[self.hand_body_ids]]
         coarse = vs.subsampled.vertex_ids
         # the soles decide the floor contact of standing bodies; 64 of them spread over both
         # feet are as low as all of them to a millimetre
@@ -315,7 +318,6 @@ class GraspProblem:
         heels = []
         if self.weights["flat_feet"] > 0:  # 8 spread over each heel are as low as all of them
             heels = [h[farthest_point_sampling(rest[h], 8)] for h in (sk.heels["L"], sk.heels["R"])]
-        left = [self.left_hand_body_ids] if self.two_handed else []
         ids = np.unique(
             np.concatenate(
                 [coarse, self.hand_body_ids, *left, soles, [vs.head_back, vs.head_front], *heels]
@@ -448,11 +450,8 @@ class GraspProblem:
         prior as R[A](o) = A R0(A^T o). For an object symmetric about that plane, S =
         Rz(yaw) M Rz(-yaw), the left approach Rz(2 yaw) M A_r M gives exactly S R[A_r](o):
         the two hands hold it symmetrically, as people hold a box or a basin."""
-        right = as_rotmat(alpha_right, 2)
-        mirrored = right.new_tensor(np.diag([-1.0, 1.0, 1.0])) @ right
-        mirrored = mirrored @ right.new_tensor(np.diag([-1.0, 1.0, 1.0]))
-        turn = ground_orientation(torch.zeros_like(yaw), torch.zeros_like(yaw), 2 * yaw)
-        return turn @ mirrored @ as_rotmat(residual, 2)
+        mirrored = mirror_rotmat(as_rotmat(alpha_right, 2))
+        return axis_rotation(2 * yaw, 2) @ mirrored @ as_rotmat(residual, 2)
 
     # ---------------------------------------------------------------- evaluation
     def evaluate(

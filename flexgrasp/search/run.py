@@ -42,7 +42,7 @@ from flexgrasp.scene import (
 from flexgrasp.search.baselines import cmaes_search, ranking_search
 from flexgrasp.search.finishing import finish
 from flexgrasp.search.flex import draw_starts, flex_search, flex_search_joint
-from flexgrasp.search.hands import mirror_result, split_by_side
+from flexgrasp.search.hands import mirror_result, object_right_at_start_cm, split_by_side
 from flexgrasp.search.outcome import Progress, SearchOutcome
 from flexgrasp.search.problem import LOSS_TERMS, GraspProblem, Models
 
@@ -490,8 +490,7 @@ def _object_side_cm(
 ) -> list[dict[str, float]]:
     """Per kept human (joints (K, J, 3), in ``order`` of the outcome's candidates): how far
     the object lies to its right (cm, negative: left), at the end and, where the search
-    method recorded the starting values, at the start (the rest body turned by its starting
-    yaw and moved to its starting position; pitch and roll left out)."""
+    method recorded the starting values, at the start (:func:`.hands.object_right_at_start_cm`)."""
     sk = problem.body.skeleton
     obj = np.asarray(problem.scene.object_center[:2], np.float64)
     hips = joints[:, [sk.joints[f"hip.{s}"] for s in "LR"], :2].astype(np.float64)
@@ -500,12 +499,7 @@ def _object_side_cm(
     if outcome.start is None or not len(out):
         return out
     start = outcome.start.index(torch.as_tensor(order, device=outcome.start.yaw.device))
-    yaw = start.yaw.detach().cpu().double().numpy()
-    rot = np.stack([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]).transpose(2, 0, 1)
-    rest = problem.rest_hips_xy  # (2, 2): left, right
-    turned = np.einsum("bij,hj->bhi", rot, rest)  # (K, 2, 2)
-    pelvis = start.transl_xy.detach().cpu().double().numpy() + turned.mean(1)
-    at_start = object_right_cm(pelvis, turned[:, 1] - turned[:, 0], obj)
+    at_start = object_right_at_start_cm(start.transl_xy, start.yaw, problem.rest_hips_xy, obj)
     for row, v in zip(out, at_start, strict=True):
         row["start_object_right_cm"] = float(v)
     return out
