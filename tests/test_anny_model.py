@@ -127,3 +127,36 @@ def test_vertex_sets_do_not_depend_on_the_hash_seed(anny_body):
         )
         digests.append(out.stdout.strip().splitlines()[-1])
     assert digests[0] == digests[1]
+
+
+@pytest.mark.parametrize("part", ["body", "hand"])
+def test_fused_chain_matches_the_level_order_reference(anny_body, anny_hand, part):
+    from flexgrasp.geometry.rotations import as_rotmat
+    from flexgrasp.geometry.warp_kernels import tree_transforms
+
+    layer = (anny_body if part == "body" else anny_hand).layer
+    n = len(layer.bone_labels)
+    gen = torch.Generator().manual_seed(3)
+    rotvec = (0.6 * torch.randn(70, n, 3, generator=gen)).requires_grad_()
+    weight_r, weight_t = (
+        torch.randn(70, n, 3, 3, generator=gen),
+        torch.randn(70, n, 3, generator=gen),
+    )
+
+    def chain(fused: bool):
+        rot = as_rotmat(rotvec, 3)
+        if fused:
+            out = tree_transforms(rot, layer._parent_index, layer._k_rot, layer._k_t)
+            if out is None:
+                pytest.skip("warp is not importable here")
+        else:
+            out = layer._kinematics_level_order(rot.index_select(1, layer._level_order))
+        ((out[0] * weight_r).sum() + (out[1] * weight_t).sum()).backward()
+        grad, rotvec.grad = rotvec.grad, None
+        return out[0].detach(), out[1].detach(), grad
+
+    ref, fused = chain(False), chain(True)
+    assert torch.allclose(fused[0], ref[0], atol=1e-5)
+    assert torch.allclose(fused[1], ref[1], atol=1e-5)
+    assert torch.allclose(fused[2], ref[2], atol=1e-4, rtol=1e-4)
+    assert ref[2].abs().max() > 1.0  # the gradient is not trivially zero

@@ -428,10 +428,17 @@ def test_one_seeded_mapping_net_whatever_came_before(models, demo_scene):
 @pytest.fixture(scope="module")
 def posture_runs(models, demo_scene):
     """The small search with every posture term, and with the free-arm or the balance term
-    switched off."""
+    switched off. Both weights are 10x their defaults: in 24 iterations the defaults' effect
+    on 8 kept humans is within the noise of one or two samples (seeds 0 and 1 checked)."""
     runs = {}
     for ablation in ("none", "no_free_arm", "no_balance"):
-        cfg = small(f"search.ablation={ablation}", "search.keep=8", "search.latents=32")
+        cfg = small(
+            f"search.ablation={ablation}",
+            "search.keep=8",
+            "search.latents=32",
+            "search.w_balance=50",
+            "search.w_free_arm=10",
+        )
         runs[ablation] = grasp(demo_scene, cfg, models=models)
     return runs
 

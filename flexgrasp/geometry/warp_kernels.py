@@ -386,3 +386,144 @@ def largest_component_mask(edges: np.ndarray, keep: np.ndarray) -> np.ndarray | 
     if b:
         _launch_split(launch, b, min_items=64)
     return out.numpy().astype(bool)
+
+
+def _wp_array(wp, t: torch.Tensor, dtype=None):
+    # requires_grad=False: Warp would otherwise look at .grad (a warning on non-leaf tensors)
+    return wp.from_torch(t, dtype=dtype, requires_grad=False)
+
+
+@functools.cache
+def _tree_kernels():
+    """Forward and backward kernels of :func:`tree_transforms`, or None without Warp."""
+    wp = _warp()
+    if wp is None:
+        return None
+
+    @wp.kernel
+    def tree_forward(
+        local: wp.array2d(dtype=wp.mat33),
+        parent: wp.array(dtype=wp.int32),
+        k_rot: wp.array(dtype=wp.mat33),
+        k_t: wp.array(dtype=wp.vec3),
+        offset: int,
+        out_r: wp.array2d(dtype=wp.mat33),
+        out_t: wp.array2d(dtype=wp.vec3),
+    ):
+        i = wp.tid() + offset
+        out_r[i, 0] = local[i, 0]
+        out_t[i, 0] = wp.vec3(0.0)
+        for b in range(1, local.shape[1]):  # parents come before their children
+            p = parent[b]
+            out_r[i, b] = (out_r[i, p] @ k_rot[b]) @ local[i, b]
+            out_t[i, b] = out_r[i, p] @ k_t[b] + out_t[i, p]
+
+    @wp.kernel
+    def tree_backward(
+        local: wp.array2d(dtype=wp.mat33),
+        parent: wp.array(dtype=wp.int32),
+        k_rot: wp.array(dtype=wp.mat33),
+        k_t: wp.array(dtype=wp.vec3),
+        world_r: wp.array2d(dtype=wp.mat33),
+        offset: int,
+        adj_r: wp.array2d(dtype=wp.mat33),
+        adj_t: wp.array2d(dtype=wp.vec3),
+        out_local: wp.array2d(dtype=wp.mat33),
+    ):
+        # children first, so that a bone's adjoint is complete before it is passed on:
+        # W_b = W_p K_b L_b gives dL_b = (W_p K_b)^T dW_b, dW_p += dW_b (K_b L_b)^T;
+        # t_b = W_p k_b + t_p gives dW_p += dt_b k_b^T, dt_p += dt_b
+        i = wp.tid() + offset
+        n = local.shape[1]
+        for j in range(n - 1):
+            b = n - 1 - j
+            p = parent[b]
+            ar = adj_r[i, b]
+            at = adj_t[i, b]
+            out_local[i, b] = wp.transpose(world_r[i, p] @ k_rot[b]) @ ar
+            adj_r[i, p] = (
+                adj_r[i, p] + ar @ wp.transpose(k_rot[b] @ local[i, b]) + wp.outer(at, k_t[b])
+            )
+            adj_t[i, p] = adj_t[i, p] + at
+        out_local[i, 0] = adj_r[i, 0]
+
+    return wp, tree_forward, tree_backward
+
+
+class _TreeTransforms(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, local, parent, k_rot, k_t):
+        wp, forward_kernel, _ = _tree_kernels()
+        local = local.detach().contiguous()
+        batch, n = local.shape[:2]
+        out_r = torch.empty_like(local)
+        out_t = local.new_empty(batch, n, 3)
+        args = [
+            _wp_array(wp, local, dtype=wp.mat33),
+            _wp_array(wp, parent),
+            _wp_array(wp, k_rot, dtype=wp.mat33),
+            _wp_array(wp, k_t, dtype=wp.vec3),
+        ]
+        outs = [_wp_array(wp, out_r, dtype=wp.mat33), _wp_array(wp, out_t, dtype=wp.vec3)]
+
+        def launch(lo: int, hi: int) -> None:
+            wp.launch(forward_kernel, dim=hi - lo, inputs=[*args, lo], outputs=outs, device="cpu")
+
+        if batch:
+            _launch_split(launch, batch, min_items=64)
+        ctx.save_for_backward(local, parent, k_rot, k_t, out_r)
+        return out_r, out_t
+
+    @staticmethod
+    def backward(ctx, grad_r, grad_t):
+        wp, _, backward_kernel = _tree_kernels()
+        local, parent, k_rot, k_t, world_r = ctx.saved_tensors
+        batch = local.shape[0]
+        # the kernel accumulates the parents' adjoints in place: work on copies
+        adj_r = torch.zeros_like(world_r) if grad_r is None else grad_r.contiguous().clone()
+        adj_t = (
+            world_r.new_zeros(world_r.shape[:2] + (3,))
+            if grad_t is None
+            else grad_t.contiguous().clone()
+        )
+        out = torch.empty_like(local)
+        args = [
+            _wp_array(wp, local, dtype=wp.mat33),
+            _wp_array(wp, parent),
+            _wp_array(wp, k_rot, dtype=wp.mat33),
+            _wp_array(wp, k_t, dtype=wp.vec3),
+            _wp_array(wp, world_r, dtype=wp.mat33),
+        ]
+        outs = [
+            _wp_array(wp, adj_r, dtype=wp.mat33),
+            _wp_array(wp, adj_t, dtype=wp.vec3),
+            _wp_array(wp, out, dtype=wp.mat33),
+        ]
+
+        def launch(lo: int, hi: int) -> None:
+            wp.launch(backward_kernel, dim=hi - lo, inputs=[*args, lo], outputs=outs, device="cpu")
+
+        if batch:
+            _launch_split(launch, batch, min_items=64)
+        return out, None, None, None
+
+
+def tree_transforms(
+    local: torch.Tensor, parent: torch.Tensor, k_rot: torch.Tensor, k_t: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """Rigid transforms composed along a tree, differentiable w.r.t. ``local``: W_0 = L_0,
+    t_0 = 0; W_b = W_p K_b L_b, t_b = W_p k_b + t_p for p = parent[b] < b.
+
+    local (B, n, 3, 3) float32 CPU rotations; parent (n,) int32 (parent[0] unused); k_rot
+    (n, 3, 3), k_t (n, 3) constants (K_0 = I, k_0 = 0) -> W (B, n, 3, 3), t (B, n, 3). One
+    kernel launch each way, against ~10 tensor operations per depth level of the tree in torch
+    (a fixed cost that dominates a search step at small batches). None where the kernels do
+    not apply (not on the CPU, not float32, no Warp)."""
+    if local.device.type != "cpu" or local.dtype != torch.float32 or _tree_kernels() is None:
+        return None
+    return _TreeTransforms.apply(
+        local,
+        parent.to(torch.int32).contiguous(),
+        k_rot.to(torch.float32).contiguous(),
+        k_t.to(torch.float32).reshape(-1, 3).contiguous(),
+    )

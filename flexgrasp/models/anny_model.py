@@ -18,7 +18,7 @@ import torch
 
 from flexgrasp.config import MEAN_ADULT_PHENOTYPE
 from flexgrasp.geometry.rotations import as_rotmat
-from flexgrasp.geometry.warp_kernels import quiet_warp
+from flexgrasp.geometry.warp_kernels import quiet_warp, tree_transforms
 from flexgrasp.models.base import (
     SEGMENTS,
     BodyModel,
@@ -133,7 +133,7 @@ class _AnnyLayer(torch.nn.Module):
         self.faces = model.get_triangular_faces().cpu().numpy().astype(np.int64)
         self.base_mesh_vertex_indices = model.base_mesh_vertex_indices.cpu().numpy()
         self._bake_kinematics()
-        self._gather_cache: dict[tuple[int, ...], torch.Tensor] = {}
+        self._gather_cache: dict[tuple[bool | int, ...], torch.Tensor] = {}
         self._skin_cache: dict[tuple[int, ...] | None, tuple[torch.Tensor, torch.Tensor]] = {}
 
     def _apply(self, fn, *args, **kwargs):  # a move to another device empties the caches
@@ -159,6 +159,9 @@ class _AnnyLayer(torch.nn.Module):
         k_rot[0], k_t[0] = torch.eye(3, dtype=A.dtype), 0.0
         self.register_buffer("_k_rot", k_rot.float(), persistent=False)
         self.register_buffer("_k_t", k_t.float(), persistent=False)
+        # anny lists parents before their children (the fused kernel's order)
+        assert all(self.bone_parents[b] < b for b in range(1, len(parent)))
+        self.register_buffer("_parent_index", parent.to(torch.int32), persistent=False)
         # depth levels: bones of a level only have parents in earlier levels. The chain is
         # computed in level order (each level a contiguous slice), so the per-level constants
         # are sliced once here and each level reads its parents with one index_select.
@@ -186,7 +189,11 @@ class _AnnyLayer(torch.nn.Module):
 
     def kinematics(self, rot: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """rot: (B, bones, 3, 3) local rotations -> posed bone rotations (B, bones, 3, 3) and
-        heads (B, bones, 3), model frame. One batched product per depth level."""
+        heads (B, bones, 3), model frame. One Warp kernel over the chain on the CPU, else one
+        batched product per depth level."""
+        fused = tree_transforms(rot, self._parent_index, self._k_rot, self._k_t)
+        if fused is not None:
+            return fused
         return self._kinematics_level_order(rot.index_select(1, self._level_order))
 
     def _kinematics_level_order(self, rot_lv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -204,23 +211,25 @@ class _AnnyLayer(torch.nn.Module):
         inverse = self._level_inverse
         return torch.cat(rs, 1).index_select(1, inverse), torch.cat(ts, 1).index_select(1, inverse)
 
-    def _local_level_order(self, rotations, batch: int) -> torch.Tensor:
-        """(B, bones, 3, 3) local rotations in level order: the given ones, identity for the
-        rest; one concatenation and one gather (assigning into an identity stack costs an
-        index_put per group and a slow accumulating scatter on the way back)."""
+    def _local_rotations(self, rotations, batch: int, level_order: bool) -> torch.Tensor:
+        """(B, bones, 3, 3) local rotations, in bone or in level order: the given ones,
+        identity for the rest; one concatenation and one gather (assigning into an identity
+        stack costs an index_put per group and a slow accumulating scatter on the way back)."""
         dev, dt = self.rest_vertices.device, self.rest_vertices.dtype
         n_b = len(self.bone_labels)
         groups = [(idx.to(dev), r.to(dt)) for idx, r in (rotations or {}).items()]
         given = (
             torch.cat([idx for idx, _ in groups]) if groups else torch.zeros(0, dtype=torch.long)
         )
-        key = tuple(given.tolist())
+        key = (level_order, *given.tolist())
         cached = self._gather_cache.get(key)
         if cached is None:
-            # source slot of every bone (in level order): a given rotation, or the identity
+            # source slot of every bone: a given rotation, or the identity
             slot = torch.full((n_b,), len(given), dtype=torch.long)
             slot[given] = torch.arange(len(given))
-            cached = self._gather_cache[key] = slot[self._level_order.cpu()].to(dev)
+            if level_order:
+                slot = slot[self._level_order.cpu()]
+            cached = self._gather_cache[key] = slot.to(dev)
         eye = torch.eye(3, device=dev, dtype=dt).expand(batch, 1, 3, 3)
         stack = torch.cat([*(r for _, r in groups), eye], 1)
         return stack.index_select(1, cached)
@@ -237,7 +246,12 @@ class _AnnyLayer(torch.nn.Module):
         at the origin), or in the world when ``world(rotations, heads)`` gives the rigid
         placement (R (B, 3, 3), t (B, 3)): x -> R x + t. The placement moves the bones before
         skinning (the skin weights sum to one), which saves a pass over the vertices."""
-        pr, pt = self._kinematics_level_order(self._local_level_order(rotations, batch))
+        local = self._local_rotations(rotations, batch, level_order=False)
+        fused = tree_transforms(local, self._parent_index, self._k_rot, self._k_t)
+        if fused is None:
+            local = self._local_rotations(rotations, batch, level_order=True)
+            fused = self._kinematics_level_order(local)
+        pr, pt = fused
         if world is not None:
             R, t = world(pr, pt)
             pr = R[:, None] @ pr
