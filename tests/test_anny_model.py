@@ -160,3 +160,22 @@ def test_fused_chain_matches_the_level_order_reference(anny_body, anny_hand, par
     assert torch.allclose(fused[1], ref[1], atol=1e-5)
     assert torch.allclose(fused[2], ref[2], atol=1e-4, rtol=1e-4)
     assert ref[2].abs().max() > 1.0  # the gradient is not trivially zero
+
+
+def test_sparse_skinning_matches_dense(anny_body):
+    from flexgrasp.models.anny_model import _SkinningMatrix
+
+    _, g = anny_body.layer._skinning_matrix(None)
+    assert isinstance(g, _SkinningMatrix) and g.sparse is not None
+    t = torch.randn(g.dense.shape[1], 3 * 64, generator=torch.Generator().manual_seed(0))
+    t.requires_grad_()
+    weight = torch.randn(len(g), 3 * 64, generator=torch.Generator().manual_seed(1))
+    out = []
+    for product in (lambda x: g.dense @ x, g.matmul):
+        value = product(t)
+        (value * weight).sum().backward()
+        out.append((value.detach(), t.grad))
+        t.grad = None
+    assert torch.allclose(out[0][0], out[1][0], atol=1e-5)
+    # the gradient sums over thousands of vertices: float32 orders of summation differ
+    assert torch.allclose(out[0][1], out[1][1], rtol=1e-4, atol=1e-3)

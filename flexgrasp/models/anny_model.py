@@ -12,6 +12,7 @@ keep it somewhere else. Later constructions take about a second.
 from __future__ import annotations
 
 import functools
+import warnings
 
 import numpy as np
 import torch
@@ -105,6 +106,49 @@ def _load_anny(rig: str, topology: str):
     )
 
 
+class _SkinningMatrix:
+    """The skinning GEMM's constant matrix G (K, 4 bones): each vertex has at most four
+    bones, so G is ~97 % zeros. On the CPU G and G^T are kept as CSR: the product and its
+    gradient cost ~4x less than dense from a few dozen bodies (500 bodies x 944 vertices:
+    4.4 against 16 ms, forward and backward); a few bodies stay dense (faster there)."""
+
+    #: from this many columns (3 per body) the sparse product wins
+    SPARSE_FROM_COLUMNS = 96
+
+    def __init__(self, dense: torch.Tensor):
+        self.dense = dense
+        self.sparse = self.sparse_t = None
+        if dense.device.type == "cpu":
+            with warnings.catch_warnings():  # "sparse CSR support is in beta"
+                warnings.simplefilter("ignore", UserWarning)
+                self.sparse = dense.to_sparse_csr()
+                self.sparse_t = dense.t().contiguous().to_sparse_csr()
+
+    def __len__(self) -> int:
+        return len(self.dense)
+
+    def matmul(self, t: torch.Tensor) -> torch.Tensor:
+        """G (K, C) @ t (C, N) -> (K, N), differentiable w.r.t. ``t``."""
+        if (
+            self.sparse is None
+            or t.shape[1] < self.SPARSE_FROM_COLUMNS
+            or t.dtype != self.dense.dtype
+        ):
+            return self.dense @ t
+        return _SparseProduct.apply(t, self)
+
+
+class _SparseProduct(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, t, g: _SkinningMatrix):
+        ctx.g = g
+        return g.sparse @ t
+
+    @staticmethod
+    def backward(ctx, grad):
+        return ctx.g.sparse_t @ grad.contiguous(), None
+
+
 class _AnnyLayer(torch.nn.Module):
     """Baked-shape anny: kinematics + dense-weight skinning of a vertex subset."""
 
@@ -134,7 +178,7 @@ class _AnnyLayer(torch.nn.Module):
         self.base_mesh_vertex_indices = model.base_mesh_vertex_indices.cpu().numpy()
         self._bake_kinematics()
         self._gather_cache: dict[tuple[bool | int, ...], torch.Tensor] = {}
-        self._skin_cache: dict[tuple[int, ...] | None, tuple[torch.Tensor, torch.Tensor]] = {}
+        self._skin_cache: dict[tuple[int, ...] | None, tuple[torch.Tensor, _SkinningMatrix]] = {}
 
     def _apply(self, fn, *args, **kwargs):  # a move to another device empties the caches
         self._gather_cache.clear()
@@ -264,10 +308,10 @@ class _AnnyLayer(torch.nn.Module):
         tt = pt_u - (tr @ rest_t[used][None, :, :, None])[..., 0]
         top = torch.cat([tr, tt[..., None]], -1)  # (B, used bones, 3, 4)
         t = top.permute(1, 3, 0, 2).reshape(4 * len(used), batch * 3)
-        verts = (g @ t).reshape(len(g), batch, 3).transpose(0, 1)
+        verts = g.matmul(t).reshape(len(g), batch, 3).transpose(0, 1)
         return verts, pr, pt
 
-    def _skinning_matrix(self, vertex_ids) -> tuple[torch.Tensor, torch.Tensor]:
+    def _skinning_matrix(self, vertex_ids) -> tuple[torch.Tensor, _SkinningMatrix]:
         """The bones that move the vertices ``vertex_ids`` (all: None) and the matrix G of
         :meth:`pose`'s skinning GEMM; constant per vertex subset, so cached."""
         dev = self.rest_vertices.device
@@ -288,8 +332,8 @@ class _AnnyLayer(torch.nn.Module):
         g = (weights[:, used, None] * rest_h[:, None, :]).reshape(len(rest), 4 * len(used))
         if len(self._skin_cache) > 16:  # a few subsets are in use at a time
             self._skin_cache.clear()
-        self._skin_cache[key] = (used, g)
-        return used, g
+        self._skin_cache[key] = (used, _SkinningMatrix(g))
+        return self._skin_cache[key]
 
 
 class AnnyHand(HandModel):
