@@ -194,6 +194,34 @@ def test_grid_band_on_open_furniture():
     assert np.quantile(np.abs(g[near] - exact[near]), 0.99) < 0.005
 
 
+def test_exact_refinement_takes_the_side_from_the_lattice():
+    """Near the surface the grid reads exact distances; the side comes from a lattice corner
+    whose free ball meets the point's, else from the winding number: the values equal the
+    exact field's wherever the sides agree, and the sides agree almost everywhere."""
+    sdf = ExactSDF(_open_shelf(), margin_m=MARGIN)
+    grid = SDFGrid.from_exact(sdf, voxel_m=0.01, padding_m=0.1)
+    if sdf.bvh is None:
+        pytest.skip("warp is not importable here")
+    rng = np.random.default_rng(5)
+    p = torch.tensor(rng.uniform([-0.6, -0.3, -0.1], [0.6, 0.6, 1.1], (300_000, 3)))
+    p = p.float()
+    grid.refine_m, refine = 0.0, grid.refine_m  # the lattice alone finds the points to refine
+    band = torch.nonzero(grid.value_and_grad(p)[0].abs() < refine).squeeze(1)
+    grid.refine_m = refine
+    assert len(band) > 2_000
+    value, grad, winding = sdf.bvh.signed_distance_near_grid(
+        p[band], grid.values[0, 0], grid.origin, grid.voxel, MARGIN
+    )
+    exact, exact_grad = sdf.value_and_grad(p[band].numpy())
+    same_side = np.sign(value.numpy() + MARGIN) == np.sign(exact + MARGIN)
+    assert same_side.mean() > 0.98
+    assert np.abs(value.numpy() - exact)[same_side].max() < 1e-5
+    assert np.abs(grad.numpy() - exact_grad)[same_side].max() < 1e-3
+    assert winding < 0.2 * len(band)  # the lattice decided most sides
+    # the grid's own refinement is this one
+    assert torch.allclose(grid.value_and_grad(p[band])[0], value)
+
+
 def _cabinet(front: bool) -> list[trimesh.Trimesh]:
     """A 60 x 50 x 80 cm cabinet of 18 mm panels standing on legs; with or without a front."""
     w, d, h, t = 0.6, 0.5, 0.8, 0.018

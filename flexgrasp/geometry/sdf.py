@@ -342,9 +342,29 @@ class SDFGrid(torch.nn.Module):
         if self.exact is not None and self.refine_m > 0:
             near = torch.nonzero(value.abs() < self.refine_m).squeeze(1)
             if len(near):
-                sd, g = self.exact.value_and_grad(p[near].cpu().numpy())
+                sd, g = self._exact_near(p[near])
                 value[near] = torch.as_tensor(sd, dtype=value.dtype, device=value.device)
                 grad[near] = torch.as_tensor(g, dtype=grad.dtype, device=grad.device)
+        return value, grad
+
+    def _exact_near(self, points: torch.Tensor):
+        """Exact values and gradients at points (N, 3) near the surface.
+
+        The closest point gives the distance; the side (inside or outside) costs ~14x more
+        by the winding number, yet the lattice already knows it: its samples near surfaces
+        hold exact distances, so where a corner q of the point's cell has |p - q| < d(p) +
+        d(q), the two free balls meet and no surface lies between p and q: p is on q's side.
+        That decides ~99 % of the points (real furniture, 500 bodies: 4 against 38 ms); the
+        rest take the winding number. Near the holes of a non-watertight mesh, where the
+        winding number crosses 1/2 in free space, ~1.5 % of these points get the side of
+        their corner rather than their own winding number's, as the lattice's samples
+        there did (:func:`_band_values`)."""
+        bvh = self.exact.bvh if points.device.type == "cpu" else None
+        if bvh is None:
+            return self.exact.value_and_grad(points.cpu().numpy())
+        value, grad, _ = bvh.signed_distance_near_grid(
+            points, self.values[0, 0], self.origin, self.voxel, self.exact.margin_m
+        )
         return value, grad
 
 

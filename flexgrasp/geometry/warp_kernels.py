@@ -223,7 +223,60 @@ def _mesh_kernel():
         if q.result:
             out_dist[i] = wp.length(p - wp.mesh_eval_position(mesh, q.face, q.u, q.v))
 
-    return wp, (closest_point_and_sign, closest_distance)
+    @wp.kernel
+    def signed_distance_near_grid(
+        mesh: wp.uint64,
+        pts: wp.array(dtype=wp.vec3),
+        vals: wp.array3d(dtype=wp.float32),
+        origin: wp.vec3,
+        voxel: float,
+        margin: float,
+        accuracy: float,
+        out_value: wp.array(dtype=wp.float32),
+        out_grad: wp.array(dtype=wp.vec3),
+        out_winding: wp.array(dtype=wp.int32),
+    ):
+        # The exact distance from the closest point; the side from a lattice corner of the
+        # point's cell whose free ball meets the point's (no surface lies between them: the
+        # corners hold exact distances near surfaces), else from the winding number (~14x
+        # the closest point's cost)
+        i = wp.tid()
+        p = pts[i]
+        q = wp.mesh_query_point_no_sign(mesh, p, 1.0e10)
+        if not q.result:  # no face (all degenerate): nothing to be inside of
+            out_value[i] = 1.0e10
+            out_grad[i] = wp.vec3(0.0, 0.0, 1.0)
+            out_winding[i] = 0
+            return
+        c = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
+        d = wp.length(p - c)
+        nz = vals.shape[0]
+        ny = vals.shape[1]
+        nx = vals.shape[2]
+        u = (p - origin) / voxel
+        ix = int(wp.floor(u[0]))
+        iy = int(wp.floor(u[1]))
+        iz = int(wp.floor(u[2]))
+        sign = float(0.0)  # noqa: UP018 - Warp mutates only constructor-declared variables
+        if ix >= 0 and iy >= 0 and iz >= 0 and ix < nx - 1 and iy < ny - 1 and iz < nz - 1:
+            for k in range(8):
+                dx = k % 2
+                dy = (k // 2) % 2
+                dz = k // 4
+                node = origin + voxel * wp.vec3(float(ix + dx), float(iy + dy), float(iz + dz))
+                raw = vals[iz + dz, iy + dy, ix + dx] + margin  # the corner's own distance
+                if sign == 0.0 and wp.length(p - node) < d + wp.abs(raw):
+                    sign = wp.where(raw < 0.0, -1.0, 1.0)
+        winding = int(0)  # noqa: UP018
+        if sign == 0.0:
+            w = wp.mesh_query_point_sign_winding_number(mesh, p, 1.0e10, accuracy, 0.5)
+            sign = wp.where(w.sign < 0.0, -1.0, 1.0)
+            winding = 1
+        out_value[i] = sign * d - margin
+        out_grad[i] = sign * (p - c) / wp.max(d, 1.0e-12)
+        out_winding[i] = winding
+
+    return wp, (closest_point_and_sign, closest_distance, signed_distance_near_grid)
 
 
 class MeshBVH:
@@ -238,7 +291,7 @@ class MeshBVH:
         compiled = _mesh_kernel()
         if compiled is None:
             raise RuntimeError("Warp is not usable here")
-        wp, (self._kernel, self._distance_kernel) = compiled
+        wp, (self._kernel, self._distance_kernel, self._near_grid_kernel) = compiled
         self._wp = wp
         self.accuracy = float(accuracy)
         self._points = wp.array(np.asarray(vertices, dtype=np.float32), dtype=wp.vec3, device="cpu")
@@ -287,6 +340,53 @@ class MeshBVH:
         dist = torch.empty(len(np.reshape(points, (-1, 3))), dtype=torch.float32)
         self._run(self._distance_kernel, points, [dist], min_items=2000)
         return dist.numpy()
+
+    def signed_distance_near_grid(
+        self,
+        points: torch.Tensor,
+        values: torch.Tensor,
+        origin: torch.Tensor,
+        voxel: float,
+        margin: float,
+    ) -> tuple[torch.Tensor, torch.Tensor, int]:
+        """Exact thickened signed distances (N,) and their gradients (N, 3) at points (N, 3)
+        float32 near the surface, the inside/outside side taken from the lattice ``values``
+        (D, H, W) (thickened by ``margin``; origin (3,), ``voxel`` metres) wherever a corner
+        of the point's cell lies in the point's free ball, else from the winding number.
+        Returns also how many points needed a winding number."""
+        wp = self._wp
+        p = points.detach().to(torch.float32).contiguous()
+        n = len(p)
+        value = torch.empty(n, dtype=torch.float32)
+        grad = torch.empty(n, 3, dtype=torch.float32)
+        winding = torch.zeros(n, dtype=torch.int32)
+        o = wp.vec3(*[float(x) for x in origin])
+        vals = wp.from_torch(values.contiguous())
+
+        def launch(lo: int, hi: int) -> None:
+            wp.launch(
+                self._near_grid_kernel,
+                dim=hi - lo,
+                inputs=[
+                    self._mesh.id,
+                    wp.from_torch(p[lo:hi], dtype=wp.vec3),
+                    vals,
+                    o,
+                    float(voxel),
+                    float(margin),
+                    self.accuracy,
+                ],
+                outputs=[
+                    wp.from_torch(value[lo:hi]),
+                    wp.from_torch(grad[lo:hi], dtype=wp.vec3),
+                    wp.from_torch(winding[lo:hi]),
+                ],
+                device="cpu",
+            )
+
+        if n:
+            _launch_split(launch, n, min_items=500)
+        return value, grad, int(winding.sum())
 
 
 def mesh_bvh(vertices: np.ndarray, faces: np.ndarray) -> MeshBVH | None:
