@@ -373,11 +373,12 @@ def _band_values(sdf: ExactSDF, pts: np.ndarray, q_sd: np.ndarray, gap: np.ndarr
     one's nearest coarse sample: its exact (thickened) value ``q_sd`` (N,) and distance
     ``gap`` (N,) metres.
 
-    The winding number costs ~5x the closest point, and real furniture puts a third of a
+    The winding number costs ~14x the closest point, and real furniture puts a third of a
     grid in the band, so the sign is taken from q where no surface can lie between: where
-    |p - q| is less than p's own distance to the surface (p's free ball holds q) or than
-    q's (q's free ball holds p). Only the samples in a shell about a coarse cell thick
-    around the surface need their own winding number. (Across the holes of a non-watertight
+    |p - q| is less than the sum of p's and q's distances to the surface (their free balls
+    meet, and the segment between them lies in the two; 76 % of the band of a furniture
+    wall, against 67 % where one ball had to hold the other point). Only the samples the
+    surface separates from q need their own winding number. (Across the holes of a non-watertight
     mesh the winding number crosses 1/2 in free space; there the two signs may differ, as
     they do between the fast winding number's approximation orders.)"""
     dist = sdf.unsigned_distance(pts)
@@ -386,7 +387,7 @@ def _band_values(sdf: ExactSDF, pts: np.ndarray, q_sd: np.ndarray, gap: np.ndarr
     # q's sign counts only off the surface, and the balls must hold the other point by more
     # than the float32 error of the distances (points on a face's plane are common)
     tol = 1e-4
-    sure = (np.abs(q_raw) > tol) & (gap + tol < np.maximum(dist, np.abs(q_raw)))
+    sure = (np.abs(q_raw) > tol) & (gap + tol < dist + np.abs(q_raw))
     unsure = np.flatnonzero(~sure)
     if len(unsure):
         inside[unsure] = sdf.query(pts[unsure])[0] + sdf.margin_m < 0
