@@ -151,6 +151,17 @@ def _launch_split(launch, n: int, min_items: int = _SPLIT_MIN) -> None:
         f.result()
 
 
+def _launch_rows(wp, kernel, rows: int, inputs: list, outputs: list, min_items: int) -> None:
+    """``kernel(*inputs, offset, *outputs)`` with one thread per row of [0, rows), split as
+    :func:`_launch_split` splits (each chunk's kernel adds ``offset`` to its thread id)."""
+
+    def launch(lo: int, hi: int) -> None:
+        wp.launch(kernel, dim=hi - lo, inputs=[*inputs, lo], outputs=outputs, device="cpu")
+
+    if rows:
+        _launch_split(launch, rows, min_items=min_items)
+
+
 def trilinear_value_grad(
     values: torch.Tensor, origin: torch.Tensor, voxel: float, points: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor] | None:
@@ -302,12 +313,15 @@ class MeshBVH:
             points=self._points, indices=self._indices, support_winding_number=True
         )
 
-    def _run(self, kernel, points: np.ndarray, outputs: list, min_items: int) -> None:
-        """``kernel(mesh, points, *extra, *outputs)`` over the points (N, 3), split over the
-        cores from ``min_items`` points; ``outputs``: torch tensors (N, ...) or (N, 3) vec3."""
+    def _run(
+        self, kernel, points, outputs: list, min_items: int, extra: list | None = None
+    ) -> None:
+        """``kernel(mesh, points, *extra, *outputs)`` over the points (N, 3) (numpy or torch),
+        split over the cores from ``min_items`` points; ``outputs``: torch tensors (N, ...) or
+        (N, 3) vec3."""
         wp = self._wp
-        p = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3))
-        extra = [self.accuracy] if kernel is self._kernel else []
+        p = torch.as_tensor(points).detach().to(torch.float32).reshape(-1, 3).contiguous()
+        extra = extra or []
 
         def as_warp(t: torch.Tensor):
             return wp.from_torch(t, dtype=wp.vec3) if t.dim() == 2 else wp.from_torch(t)
@@ -331,7 +345,9 @@ class MeshBVH:
         inside = torch.empty(n, dtype=torch.int32)
         closest = torch.empty(n, 3, dtype=torch.float32)
         # a winding number costs microseconds: worth two threads from 1,000 points
-        self._run(self._kernel, points, [dist, inside, closest], min_items=1000)
+        self._run(
+            self._kernel, points, [dist, inside, closest], min_items=1000, extra=[self.accuracy]
+        )
         return dist.numpy(), inside.numpy().astype(bool), closest.numpy()
 
     def distance(self, points: np.ndarray) -> np.ndarray:
@@ -355,37 +371,18 @@ class MeshBVH:
         of the point's cell lies in the point's free ball, else from the winding number.
         Returns also how many points needed a winding number."""
         wp = self._wp
-        p = points.detach().to(torch.float32).contiguous()
-        n = len(p)
+        n = len(points)
         value = torch.empty(n, dtype=torch.float32)
         grad = torch.empty(n, 3, dtype=torch.float32)
         winding = torch.zeros(n, dtype=torch.int32)
-        o = wp.vec3(*[float(x) for x in origin])
-        vals = wp.from_torch(values.contiguous())
-
-        def launch(lo: int, hi: int) -> None:
-            wp.launch(
-                self._near_grid_kernel,
-                dim=hi - lo,
-                inputs=[
-                    self._mesh.id,
-                    wp.from_torch(p[lo:hi], dtype=wp.vec3),
-                    vals,
-                    o,
-                    float(voxel),
-                    float(margin),
-                    self.accuracy,
-                ],
-                outputs=[
-                    wp.from_torch(value[lo:hi]),
-                    wp.from_torch(grad[lo:hi], dtype=wp.vec3),
-                    wp.from_torch(winding[lo:hi]),
-                ],
-                device="cpu",
-            )
-
-        if n:
-            _launch_split(launch, n, min_items=500)
+        extra = [
+            wp.from_torch(values.contiguous()),
+            wp.vec3(*[float(x) for x in origin]),
+            float(voxel),
+            float(margin),
+            self.accuracy,
+        ]
+        self._run(self._near_grid_kernel, points, [value, grad, winding], 500, extra)
         return value, grad, int(winding.sum())
 
 
@@ -473,18 +470,7 @@ def largest_component_mask(edges: np.ndarray, keep: np.ndarray) -> np.ndarray | 
     count = torch.empty(b * n, dtype=torch.int32)
     out = torch.empty(b, n, dtype=torch.int32)
     keep_w, parent_w, count_w, out_w = (wp.from_torch(t) for t in (keep_t, parent, count, out))
-
-    def launch(lo: int, hi: int) -> None:
-        wp.launch(
-            kernel,
-            dim=hi - lo,
-            inputs=[keep_w, edges_w, lo],
-            outputs=[parent_w, count_w, out_w],
-            device="cpu",
-        )
-
-    if b:
-        _launch_split(launch, b, min_items=64)
+    _launch_rows(wp, kernel, b, [keep_w, edges_w], [parent_w, count_w, out_w], min_items=64)
     return out.numpy().astype(bool)
 
 
@@ -550,6 +536,16 @@ def _tree_kernels():
     return wp, tree_forward, tree_backward
 
 
+def _tree_inputs(wp, local, parent, k_rot, k_t) -> list:
+    """The arrays both tree kernels start with."""
+    return [
+        _wp_array(wp, local, wp.mat33),
+        _wp_array(wp, parent),
+        _wp_array(wp, k_rot, wp.mat33),
+        _wp_array(wp, k_t, wp.vec3),
+    ]
+
+
 class _TreeTransforms(torch.autograd.Function):
     @staticmethod
     def forward(ctx, local, parent, k_rot, k_t):
@@ -558,19 +554,9 @@ class _TreeTransforms(torch.autograd.Function):
         batch, n = local.shape[:2]
         out_r = torch.empty_like(local)
         out_t = local.new_empty(batch, n, 3)
-        args = [
-            _wp_array(wp, local, dtype=wp.mat33),
-            _wp_array(wp, parent),
-            _wp_array(wp, k_rot, dtype=wp.mat33),
-            _wp_array(wp, k_t, dtype=wp.vec3),
-        ]
-        outs = [_wp_array(wp, out_r, dtype=wp.mat33), _wp_array(wp, out_t, dtype=wp.vec3)]
-
-        def launch(lo: int, hi: int) -> None:
-            wp.launch(forward_kernel, dim=hi - lo, inputs=[*args, lo], outputs=outs, device="cpu")
-
-        if batch:
-            _launch_split(launch, batch, min_items=64)
+        outs = [_wp_array(wp, out_r, wp.mat33), _wp_array(wp, out_t, wp.vec3)]
+        inputs = _tree_inputs(wp, local, parent, k_rot, k_t)
+        _launch_rows(wp, forward_kernel, batch, inputs, outs, 64)
         ctx.save_for_backward(local, parent, k_rot, k_t, out_r)
         return out_r, out_t
 
@@ -587,24 +573,13 @@ class _TreeTransforms(torch.autograd.Function):
             else grad_t.contiguous().clone()
         )
         out = torch.empty_like(local)
-        args = [
-            _wp_array(wp, local, dtype=wp.mat33),
-            _wp_array(wp, parent),
-            _wp_array(wp, k_rot, dtype=wp.mat33),
-            _wp_array(wp, k_t, dtype=wp.vec3),
-            _wp_array(wp, world_r, dtype=wp.mat33),
-        ]
+        inputs = _tree_inputs(wp, local, parent, k_rot, k_t) + [_wp_array(wp, world_r, wp.mat33)]
         outs = [
-            _wp_array(wp, adj_r, dtype=wp.mat33),
-            _wp_array(wp, adj_t, dtype=wp.vec3),
-            _wp_array(wp, out, dtype=wp.mat33),
+            _wp_array(wp, adj_r, wp.mat33),
+            _wp_array(wp, adj_t, wp.vec3),
+            _wp_array(wp, out, wp.mat33),
         ]
-
-        def launch(lo: int, hi: int) -> None:
-            wp.launch(backward_kernel, dim=hi - lo, inputs=[*args, lo], outputs=outs, device="cpu")
-
-        if batch:
-            _launch_split(launch, batch, min_items=64)
+        _launch_rows(wp, backward_kernel, batch, inputs, outs, 64)
         return out, None, None, None
 
 

@@ -177,7 +177,7 @@ class _AnnyLayer(torch.nn.Module):
         self.faces = model.get_triangular_faces().cpu().numpy().astype(np.int64)
         self.base_mesh_vertex_indices = model.base_mesh_vertex_indices.cpu().numpy()
         self._bake_kinematics()
-        self._gather_cache: dict[tuple[bool | int, ...], torch.Tensor] = {}
+        self._gather_cache: dict[tuple[int, ...], torch.Tensor] = {}
         self._skin_cache: dict[tuple[int, ...] | None, tuple[torch.Tensor, _SkinningMatrix]] = {}
 
     def _apply(self, fn, *args, **kwargs):  # a move to another device empties the caches
@@ -255,24 +255,22 @@ class _AnnyLayer(torch.nn.Module):
         inverse = self._level_inverse
         return torch.cat(rs, 1).index_select(1, inverse), torch.cat(ts, 1).index_select(1, inverse)
 
-    def _local_rotations(self, rotations, batch: int, level_order: bool) -> torch.Tensor:
-        """(B, bones, 3, 3) local rotations, in bone or in level order: the given ones,
-        identity for the rest; one concatenation and one gather (assigning into an identity
-        stack costs an index_put per group and a slow accumulating scatter on the way back)."""
+    def _local_rotations(self, rotations, batch: int) -> torch.Tensor:
+        """(B, bones, 3, 3) local rotations: the given ones, identity for the rest; one
+        concatenation and one gather (assigning into an identity stack costs an index_put per
+        group and a slow accumulating scatter on the way back)."""
         dev, dt = self.rest_vertices.device, self.rest_vertices.dtype
         n_b = len(self.bone_labels)
         groups = [(idx.to(dev), r.to(dt)) for idx, r in (rotations or {}).items()]
         given = (
             torch.cat([idx for idx, _ in groups]) if groups else torch.zeros(0, dtype=torch.long)
         )
-        key = (level_order, *given.tolist())
+        key = tuple(given.tolist())
         cached = self._gather_cache.get(key)
         if cached is None:
             # source slot of every bone: a given rotation, or the identity
             slot = torch.full((n_b,), len(given), dtype=torch.long)
             slot[given] = torch.arange(len(given))
-            if level_order:
-                slot = slot[self._level_order.cpu()]
             cached = self._gather_cache[key] = slot.to(dev)
         eye = torch.eye(3, device=dev, dtype=dt).expand(batch, 1, 3, 3)
         stack = torch.cat([*(r for _, r in groups), eye], 1)
@@ -290,12 +288,7 @@ class _AnnyLayer(torch.nn.Module):
         at the origin), or in the world when ``world(rotations, heads)`` gives the rigid
         placement (R (B, 3, 3), t (B, 3)): x -> R x + t. The placement moves the bones before
         skinning (the skin weights sum to one), which saves a pass over the vertices."""
-        local = self._local_rotations(rotations, batch, level_order=False)
-        fused = tree_transforms(local, self._parent_index, self._k_rot, self._k_t)
-        if fused is None:
-            local = self._local_rotations(rotations, batch, level_order=True)
-            fused = self._kinematics_level_order(local)
-        pr, pt = fused
+        pr, pt = self.kinematics(self._local_rotations(rotations, batch))
         if world is not None:
             R, t = world(pr, pt)
             pr = R[:, None] @ pr
