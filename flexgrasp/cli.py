@@ -290,7 +290,10 @@ def _run_grasp(scene_path: Path, out: Path, cfg: Config) -> int:
             f"{'yes' if m['top1_plausible_pct'] else 'no'}), balanced {m['balanced_pct']:.0f} %, "
             f"free arm raised {m['free_arm_raised_pct']:.0f} %, needless tiptoes "
             f"{m['needless_toes_pct']:.0f} %, needless crouch {m['needless_crouch_pct']:.0f} %, "
-            f"free arm out {m['free_arm_out_pct']:.0f} %, REBA {m['reba_mean']:.1f}"
+            f"free arm out {m['free_arm_out_pct']:.0f} %, "
+            f"free hand held up {m.get('free_arm_lifted_pct', float('nan')):.0f} %, "
+            f"wide stance {m.get('wide_stance_pct', float('nan')):.0f} %, "
+            f"REBA {m['reba_mean']:.1f}"
         )
         hands = [s.get("hand", "right") for s in result.sample_metrics]
         if "left_hand_match_mm" in m:  # two hands

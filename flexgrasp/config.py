@@ -63,12 +63,14 @@ class Ablation(StrEnum):
     no_pose_opt = "no_pose_opt"  # v frozen at its start
     no_obstacle = "no_obstacle"  # obstacle weight 0
     no_pose_ground = "no_pose_ground"  # pitch and roll searched freely
-    # the posture terms (not in the paper): each off alone, or all four (the paper's FLEX)
-    no_free_arm = "no_free_arm"
+    # the posture terms (not in the paper): each off alone, or all of them
+    no_free_arm = "no_free_arm"  # the three free-arm terms
+    no_free_arm_hang = "no_free_arm_hang"
     no_balance = "no_balance"
     no_flat_feet = "no_flat_feet"
     no_effort = "no_effort"
     no_crouch = "no_crouch"
+    no_stance = "no_stance"
     no_posture = "no_posture"
     # the finishing steps after the search (not in the paper): the arm onto the grasp, the
     # fingers onto the object
@@ -227,6 +229,18 @@ class SearchConfig:
     # were what raters rejected most after the crouches
     w_free_arm_out: float = 0.5
     free_arm_out_deg: float = 30.0
+    # the free arm's shoulder -> wrist costs (per radian) beyond this angle from straight down
+    # (degrees): hands held out in the air on a bent elbow, the upper arm hanging, were what
+    # was left after the two terms above (posture.free_arm_lifted flags them past 45 deg)
+    w_free_arm_hang: float = 0.3
+    free_arm_hang_deg: float = 30.0
+    # the feet's centres cost (per metre) further apart than this many of the body's hip
+    # widths (its hip joints at rest: 2.0 is 45 cm for the mean adult); posture.wide_stance
+    # flags 2.5: straddles and lunges were what the random sheets showed after the arm terms.
+    # 0.5 left 17 % of the box set's humans in wide stances, 2 brought 23 % to 0.6 % on its
+    # first 10 instances (the bottom drawers and compartments among them)
+    w_stance: float = 2.0
+    stance_hip_widths: float = 2.0
     # knee flexion (per radian, each knee) beyond what the object's height needs: 30 deg at
     # or above the stoop reach, 3 deg more per cm below (posture.free_knee_flexion_deg);
     # needless squats and lunges at table height were the raters' first complaint
@@ -390,6 +404,10 @@ BOUNDS: dict[str, Bounds] = {
     "search.w_free_arm_out": _WEIGHT,
     "search.w_crouch": _WEIGHT,
     "search.free_arm_out_deg": Bounds(0, 90),
+    "search.w_free_arm_hang": _WEIGHT,
+    "search.free_arm_hang_deg": Bounds(0, 180),
+    "search.w_stance": _WEIGHT,
+    "search.stance_hip_widths": Bounds(0, 20),
     "search.free_arm_drop": Bounds(0, 1),
     "search.wrist_weight": _SCALE,
     "search.reach_steps": Bounds(0, 1e4),

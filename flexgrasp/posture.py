@@ -20,13 +20,22 @@ The README ("Posture") gives each formula; in short:
   60 deg, REBA's deepest leg band, for an object at table height;
 - ``free_arm_out``: the free upper arm abducted, pointing out to the side by more than 45 deg
   (REBA's abduction);
+- ``free_hand_elevation_deg``: the free arm's shoulder -> wrist from straight down;
+  ``free_arm_lifted``: above 45 deg with the free hand resting on nothing (no vertex of it
+  within 2 cm of the legs, hips or trunk, of the floor, or of the furniture when the caller
+  gives that distance): an elbow bent to hold the hand out in the air, which the upper arm's
+  angles do not see;
+- ``feet_apart_cm``: the horizontal distance between the feet's vertex centroids;
+  ``wide_stance``: more than 2.5 hip widths (the hip joints' distance at rest: 56 cm for the
+  mean adult), a straddle or a lunge where people reach with their feet about a shoulder
+  width apart;
 - ``lean_deg``: pelvis-to-neck from vertical;
 - ``static_effort_nm``: sum of the gravity torques at the lumbar spine, hips, knees and
   shoulders (mass beyond the joint x horizontal lever arm x g), minus those of the same body
   standing in its rest pose;
 - ``reba``: the REBA score from the joint angles (load, coupling and activity scores 0);
-- ``plausible``: balanced, free arm neither raised nor out, no needless tiptoes, no
-  needless crouch.
+- ``plausible``: balanced, free arm neither raised, out nor lifted, no needless tiptoes, no
+  needless crouch, no wide stance.
 """
 
 from __future__ import annotations
@@ -36,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.spatial import ConvexHull, QhullError
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from flexgrasp.models.base import SEGMENTS, BodyModel, Skeleton
 
@@ -67,6 +76,14 @@ NEEDLESS_CROUCH_EXTRA_DEG = 30.0
 KNEE_FLEXION_DEG_PER_M = 300.0
 STOOP_DEG = 45.0  # the trunk flexion of the stoop reach
 ABDUCTED_DEG = 45.0  # REBA's abducted upper arm
+#: a free hand this far (shoulder -> wrist from straight down) is held up, unless it rests
+LIFTED_DEG = 45.0
+#: a free-hand vertex this close to the body, the floor or the furniture rests the hand on it
+REST_CONTACT_M = 0.02
+#: feet further apart than this many hip widths are a straddle or a lunge
+WIDE_STANCE_HIP_WIDTHS = 2.5
+#: the segments a free hand may rest on (the hip, thigh, knee, belly)
+_REST_SEGMENTS = ("trunk", "thigh.L", "thigh.R", "shank.L", "shank.R")
 
 #: REBA Table A [neck 1-3][trunk 1-5][legs 1-4], Table B [lower arm 1-2][upper arm 1-6]
 #: [wrist 1-3], Table C [score A 1-12][score B 1-12]
@@ -111,6 +128,9 @@ POSTURE_METRIC_KEYS = (
     "needless_toes_pct",
     "needless_crouch_pct",
     "free_arm_out_pct",
+    "free_arm_lifted_pct",
+    "wide_stance_pct",
+    "feet_apart_cm",
     "knee_flexion_deg",
     "lean_deg",
     "static_effort_nm",
@@ -126,6 +146,10 @@ POSTURE_KEYS = (
     "knee_flexion_deg",
     "needless_crouch",
     "free_arm_out",
+    "free_hand_elevation_deg",
+    "free_arm_lifted",
+    "feet_apart_cm",
+    "wide_stance",
     "lean_deg",
     "static_effort_nm",
     "reba",
@@ -238,6 +262,12 @@ def segment_centres(average: torch.Tensor, vertices: torch.Tensor) -> torch.Tens
     return out.index_add(1, segment, vertices * weight[:, None])
 
 
+def feet_apart_m(centres: torch.Tensor) -> torch.Tensor:
+    """(B, S, 3) segment centres -> (B,) the horizontal distance (m) between the feet's."""
+    left, right = SEGMENTS.index("foot.L"), SEGMENTS.index("foot.R")
+    return (centres[:, left, :2] - centres[:, right, :2]).norm(dim=-1)
+
+
 def centre_of_mass(centres: torch.Tensor, segment_mass: torch.Tensor) -> torch.Tensor:
     """(B, S, 3) segment centres, (S,) masses -> (B, 3)."""
     return (centres * segment_mass[:, None]).sum(1) / segment_mass.sum()
@@ -314,6 +344,8 @@ class PostureModel:
     rest_effort_nm: float = 0.0
     #: the rest pose's neck flexion: REBA's neutral neck (the cervical joints lean forward)
     rest_neck_deg: float = 0.0
+    #: the hip joints' distance at rest (m): the unit of the stance width
+    hip_width_m: float = 0.0
 
     @classmethod
     def for_body(cls, body: BodyModel) -> PostureModel:
@@ -348,6 +380,7 @@ class PostureModel:
         model = cls(sk, shares * mass, float(chain[0][2] + arm), float(stoop))
         model.rest_effort_nm = float(model.effort(v[None], j[None])[0])
         model.rest_neck_deg = float(_body_frame(j[None], sk)[2][0])
+        model.hip_width_m = float(np.linalg.norm(j[sk.joints["hip.L"]] - j[sk.joints["hip.R"]]))
         return model
 
     @property
@@ -402,6 +435,39 @@ def free_arm_abduction_deg(joints: np.ndarray, sk: Skeleton) -> np.ndarray:
     lateral, _, _ = _body_frame(joints, sk)
     arm = _unit(joints[:, sk.joints["elbow.L"]] - joints[:, sk.joints["shoulder.L"]])
     return np.degrees(np.arcsin(np.clip((arm * lateral).sum(1), -1, 1)))
+
+
+def free_hand_elevation_deg(joints: np.ndarray, sk: Skeleton) -> np.ndarray:
+    """(K, J, 3) -> (K,) the free (left) arm's shoulder -> wrist from straight down, degrees
+    (0 hanging, 90 held out horizontally, 180 straight up)."""
+    arm = _unit(joints[:, sk.joints["wrist.L"]] - joints[:, sk.joints["shoulder.L"]])
+    return np.degrees(np.arccos(np.clip(-arm[:, 2], -1, 1)))
+
+
+def free_hand_rests(
+    vertices: np.ndarray, sk: Skeleton, furniture_m: np.ndarray | None = None
+) -> np.ndarray:
+    """(K, V, 3) posed bodies (floor z = 0) -> (K,) whether the free (left) hand rests on
+    something: a vertex of it within :data:`REST_CONTACT_M` of the legs, hips or trunk, or of
+    the floor; or furniture_m (K,), the hand's distance to the furniture, within it."""
+    seg = np.asarray(sk.segment_of_vertex)
+    hand = np.flatnonzero(seg == SEGMENTS.index("hand.L"))
+    rest = np.flatnonzero(np.isin(seg, [SEGMENTS.index(s) for s in _REST_SEGMENTS]))
+    out = np.zeros(len(vertices), bool)
+    for k, v in enumerate(vertices):
+        h = v[hand]
+        if h[:, 2].min() <= REST_CONTACT_M or (
+            furniture_m is not None and furniture_m[k] <= REST_CONTACT_M
+        ):
+            out[k] = True
+            continue
+        body = v[rest]  # only the part in the box about the hand can touch it
+        lo, hi = h.min(0) - REST_CONTACT_M, h.max(0) + REST_CONTACT_M
+        body = body[((body >= lo) & (body <= hi)).all(1)]
+        if len(body):
+            gap = cKDTree(body).query(h, distance_upper_bound=REST_CONTACT_M)[0]
+            out[k] = bool(np.isfinite(gap).any())
+    return out
 
 
 def _reba_rows(joints: np.ndarray, sk: Skeleton, feet_bearing: np.ndarray, rest_neck_deg: float):
@@ -471,18 +537,24 @@ def posture_measures(
     model: PostureModel,
     object_height_m: float,
     free_arm: bool = True,
+    free_hand_furniture_m: np.ndarray | None = None,
 ) -> list[dict]:
     """One row of :data:`POSTURE_KEYS` (and REBA's parts) per posed sample: vertices (K, V, 3),
     joints (K, J, 3) in the world (floor z = 0); object_height_m: the object's centre height;
-    free_arm: False for two-handed grasps (no arm is free: its measures are never raised)."""
+    free_arm: False for two-handed grasps (no arm is free: its measures are never raised);
+    free_hand_furniture_m (K,): the free hand's distance to the furniture (m), where known
+    (a hand resting on it is not held up)."""
     sk = model.skeleton
     vertices, joints = np.asarray(vertices, np.float64), np.asarray(joints, np.float64)
-    _, com = model.centres_and_com(vertices)
+    centres, com = model.centres_and_com(vertices)
+    feet_apart = feet_apart_m(centres).numpy()
     effort = model.effort(vertices, joints) - model.rest_effort_nm
     seg = sk.segment_of_vertex
     feet = {s: seg == SEGMENTS.index(f"foot.{s}") for s in "LR"}
     free_knee = free_knee_flexion_deg(object_height_m, model.stoop_reach_m)
     abduction = free_arm_abduction_deg(joints, sk)
+    elevation = free_hand_elevation_deg(joints, sk)
+    rests = free_hand_rests(vertices, sk, free_hand_furniture_m)
     rows_geo, bearing = [], []
     for k in range(len(vertices)):
         v = vertices[k]
@@ -507,6 +579,10 @@ def posture_measures(
                 "knee_flexion_deg": knee,
                 "needless_crouch": bool(knee > free_knee + NEEDLESS_CROUCH_EXTRA_DEG),
                 "free_arm_out": bool(abduction[k] > ABDUCTED_DEG and free_arm),
+                "free_hand_elevation_deg": float(elevation[k]),
+                "free_arm_lifted": bool(elevation[k] > LIFTED_DEG and not rests[k] and free_arm),
+                "feet_apart_cm": float(feet_apart[k] * 100),
+                "wide_stance": bool(feet_apart[k] > WIDE_STANCE_HIP_WIDTHS * model.hip_width_m),
                 "lean_deg": float(_angle_deg(trunk, np.array([0.0, 0.0, 1.0]))),
                 "static_effort_nm": float(effort[k]),
             }
@@ -517,7 +593,14 @@ def posture_measures(
     rows = []
     for geo, rb in zip(rows_geo, reba, strict=True):
         row = {**geo, **rb}
-        faults = ("free_arm_raised", "free_arm_out", "needless_toes", "needless_crouch")
+        faults = (
+            "free_arm_raised",
+            "free_arm_out",
+            "free_arm_lifted",
+            "needless_toes",
+            "needless_crouch",
+            "wide_stance",
+        )
         row["plausible"] = bool(row["balanced"] and not any(row[f] for f in faults))
         rows.append(row)
     return rows
@@ -542,6 +625,9 @@ def aggregate_posture(rows: list[dict]) -> dict[str, float]:
         "needless_toes_pct": pct("needless_toes"),
         "needless_crouch_pct": pct("needless_crouch"),
         "free_arm_out_pct": pct("free_arm_out"),
+        "free_arm_lifted_pct": pct("free_arm_lifted"),
+        "wide_stance_pct": pct("wide_stance"),
+        "feet_apart_cm": mean("feet_apart_cm"),
         "knee_flexion_deg": mean("knee_flexion_deg"),
         "lean_deg": mean("lean_deg"),
         "static_effort_nm": mean("static_effort_nm"),

@@ -115,6 +115,37 @@ def test_a_free_arm_held_out_sideways_is_flagged(anny_body, model):
     assert not sideways["plausible"]
 
 
+def test_a_free_hand_held_up_on_a_bent_elbow_is_flagged_unless_it_rests(anny_body, model):
+    down = posture_measures(*_standing(anny_body, _pose(anny_body, **ARMS_DOWN)), model, 1.0)[0]
+    # the upper arm hanging, the elbow bent 90 deg: the forearm held out in front at the waist
+    held = _standing(anny_body, _pose(anny_body, **ARMS_DOWN, lowerarm01_L=(90, 0, 0)))
+    # the forearm folded across the belly, the hand lying on it
+    folded = _standing(anny_body, _pose(anny_body, **ARMS_DOWN, lowerarm01_L=(0, 0, -110)))
+    up = posture_measures(*held, model, 1.0)[0]
+    assert down["free_hand_elevation_deg"] < 30 and not down["free_arm_lifted"]
+    assert up["free_hand_elevation_deg"] > 55 and up["free_arm_lifted"]
+    assert not up["free_arm_out"] and not up["free_arm_raised"]  # the upper arm hangs
+    assert not up["plausible"]
+    on_belly = posture_measures(*folded, model, 1.0)[0]
+    assert on_belly["free_hand_elevation_deg"] > 45 and not on_belly["free_arm_lifted"]
+    # the same hand held out, but resting on the furniture (1 cm from it)
+    braced = posture_measures(*held, model, 1.0, free_hand_furniture_m=np.array([0.01]))[0]
+    assert not braced["free_arm_lifted"] and braced["plausible"]
+    two_hands = posture_measures(*held, model, 1.0, free_arm=False)[0]
+    assert not two_hands["free_arm_lifted"]
+
+
+def test_a_straddle_is_a_wide_stance(anny_body, model):
+    stand = posture_measures(*_standing(anny_body, _pose(anny_body, **ARMS_DOWN)), model, 1.0)[0]
+    # both legs spread 30 deg out to the side
+    spread = _pose(anny_body, **ARMS_DOWN, upperleg01_L=(0, 0, -30), upperleg01_R=(0, 0, 30))
+    wide = posture_measures(*_standing(anny_body, spread), model, 1.0)[0]
+    assert 0.18 < model.hip_width_m < 0.28
+    assert stand["feet_apart_cm"] < 100 * 2.0 * model.hip_width_m and not stand["wide_stance"]
+    assert wide["feet_apart_cm"] > 100 * 2.5 * model.hip_width_m
+    assert wide["wide_stance"] and not wide["plausible"]
+
+
 def test_reba_of_standing_and_of_a_deep_stoop(anny_body, model):
     # by hand: trunk 1, neck 1, legs 1 -> A 1; upper arm 1, lower arm 2 (straight), wrist 1
     # -> B 1; C(1, 1) = 1
@@ -174,6 +205,9 @@ def test_aggregates_are_shares_of_the_kept_samples():
             "needless_toes": False,
             "needless_crouch": False,
             "free_arm_out": True,
+            "free_arm_lifted": False,
+            "wide_stance": False,
+            "feet_apart_cm": 30.0,
             "knee_flexion_deg": 10.0,
             "lean_deg": 10.0,
             "static_effort_nm": 5.0,
@@ -186,6 +220,9 @@ def test_aggregates_are_shares_of_the_kept_samples():
             "needless_toes": True,
             "needless_crouch": True,
             "free_arm_out": True,
+            "free_arm_lifted": True,
+            "wide_stance": True,
+            "feet_apart_cm": 70.0,
             "knee_flexion_deg": 90.0,
             "lean_deg": 30.0,
             "static_effort_nm": 15.0,
@@ -196,7 +233,8 @@ def test_aggregates_are_shares_of_the_kept_samples():
     assert agg["plausible_pct"] == 50 and agg["top1_plausible_pct"] == 100
     assert agg["free_arm_raised_pct"] == 50 and agg["reba_mean"] == 5 and agg["lean_deg"] == 20
     assert agg["needless_crouch_pct"] == 50 and agg["free_arm_out_pct"] == 100
-    assert agg["knee_flexion_deg"] == 50
+    assert agg["knee_flexion_deg"] == 50 and agg["free_arm_lifted_pct"] == 50
+    assert agg["wide_stance_pct"] == 50 and agg["feet_apart_cm"] == 50
     # rows of an older result, without the newer measures, leave them undefined
     old = aggregate_posture([{k: v for k, v in r.items() if k != "needless_crouch"} for r in rows])
     assert np.isnan(old["needless_crouch_pct"]) and old["plausible_pct"] == 50

@@ -452,7 +452,17 @@ def test_the_free_arm_and_balance_terms_lower_their_measures(posture_runs, ablat
 
 
 @pytest.mark.parametrize(
-    "term", ["free_arm", "free_arm_out", "balance", "flat_feet", "effort", "crouch"]
+    "term",
+    [
+        "free_arm",
+        "free_arm_out",
+        "free_arm_hang",
+        "balance",
+        "flat_feet",
+        "effort",
+        "crouch",
+        "stance",
+    ],
 )
 def test_each_posture_term_pulls_the_pose_towards_less_of_it(models, demo_scene, term):
     # the smaller terms barely move a 24-iteration search; their gradient must still point the
@@ -489,11 +499,17 @@ def test_posture_terms_are_cheap_to_switch_off(models, demo_scene):
 
     on = GraspProblem(demo_scene, models, small())
     off = GraspProblem(demo_scene, models, small("search.ablation=no_posture"))
-    assert len(POSTURE_TERMS) == 6
+    assert len(POSTURE_TERMS) == 8
     assert all(off.weights[t] == 0 for t in POSTURE_TERMS)
     assert all(on.weights[t] > 0 for t in POSTURE_TERMS)
     crouch = GraspProblem(demo_scene, models, small("search.ablation=no_crouch"))
     assert crouch.weights["crouch"] == 0 and crouch.weights["balance"] > 0
+    hang = GraspProblem(demo_scene, models, small("search.ablation=no_free_arm_hang"))
+    assert hang.weights["free_arm_hang"] == 0 and hang.weights["free_arm_out"] > 0
+    stance = GraspProblem(demo_scene, models, small("search.ablation=no_stance"))
+    assert stance.weights["stance"] == 0 and stance.weights["crouch"] > 0
+    arms = GraspProblem(demo_scene, models, small("search.ablation=no_free_arm"))
+    assert all(arms.weights[t] == 0 for t in ("free_arm", "free_arm_out", "free_arm_hang"))
     # without the flat-feet term the search reads the paper's vertex subset
     assert len(off.search_ids) < len(on.search_ids)
 

@@ -148,3 +148,31 @@ def test_crouch_and_free_arm_out_losses():
     elbow = torch.tensor([[0.0, 0.0, -0.3], [0.0, 0.2, -0.2], [0.3, 0.0, 0.0]])  # down, ahead, out
     loss = free_arm_out_loss(shoulder, elbow, outward, math.radians(30))
     assert loss.tolist() == pytest.approx([0.0, 0.0, 0.5])
+
+
+def test_free_arm_hang_loss_counts_the_wrist_beyond_its_cone():
+    from flexgrasp.search.losses import free_arm_hang_loss
+
+    shoulder = torch.zeros(4, 3)
+    # hanging; 20 deg forward; the hand held out at 60 deg (a bent elbow); straight out
+    angles = [0.0, 20.0, 60.0, 90.0]
+    wrist = torch.tensor(
+        [[0.0, math.sin(math.radians(a)), -math.cos(math.radians(a))] for a in angles]
+    )
+    wrist = 0.5 * wrist
+    loss = free_arm_hang_loss(shoulder, wrist, math.radians(30))
+    assert loss.tolist() == pytest.approx([0, 0, math.radians(30), math.radians(60)], abs=1e-6)
+    wrist.requires_grad_(True)
+    free_arm_hang_loss(shoulder, wrist, math.radians(30)).sum().backward()
+    assert torch.isfinite(wrist.grad).all()  # the hanging arm's zero horizontal is no NaN
+    assert wrist.grad[2, 1] > 0 and wrist.grad[1].abs().sum() == 0  # descent: towards hanging
+
+
+def test_stance_loss_counts_feet_apart_beyond_the_limit():
+    from flexgrasp.search.losses import stance_loss
+
+    left = torch.tensor([[0.1, 0.0, 0.05], [0.3, 0.2, 0.05], [0.1, 0.4, 0.0]])
+    right = torch.tensor([[-0.1, 0.0, 0.05], [-0.3, -0.2, 0.05], [-0.1, 0.4, 0.3]])
+    # 20 cm apart; a straddle 72 cm apart; 20 cm apart, one foot lifted (only the floor plane)
+    loss = stance_loss(left, right, 0.45)
+    assert loss.tolist() == pytest.approx([0.0, math.hypot(0.6, 0.4) - 0.45, 0.0], abs=1e-6)

@@ -74,6 +74,8 @@ COLUMNS = [
     ("needless_toes_pct", "Needless toes (%) ↓"),
     ("needless_crouch_pct", "Needless crouch (%) ↓"),
     ("free_arm_out_pct", "Free arm out (%) ↓"),
+    ("free_arm_lifted_pct", "Free hand held up (%) ↓"),
+    ("wide_stance_pct", "Wide stance (%) ↓"),
     ("reba_mean", "REBA ↓"),
     ("seconds_per_instance", "s / instance"),
     ("instances", "instances"),
@@ -331,6 +333,8 @@ def instance_sheet(
                 ("needless_toes", "toes"),
                 ("needless_crouch", "crouch"),
                 ("free_arm_out", "arm out"),
+                ("free_arm_lifted", "hand held up"),
+                ("wide_stance", "wide stance"),
             )
             if key_ in m and bool(m[key_]) != (key_ == "balanced")
         ]
@@ -596,6 +600,8 @@ def plot_posture(rows: list[dict], path: Path) -> None:
         ("needless_toes_pct", "needless toes"),
         ("needless_crouch_pct", "needless crouch"),
         ("free_arm_out_pct", "free arm out"),
+        ("free_arm_lifted_pct", "free hand held up"),
+        ("wide_stance_pct", "wide stance"),
     ]
     vals = [agg.get(k, np.nan) for k, _ in names]
     a.barh([n for _, n in names][::-1], vals[::-1], color="#4a7fb5")

@@ -82,6 +82,23 @@ def free_arm_out_loss(
     return torch.relu((arm * outward).sum(-1) - float(np.sin(max_out_rad)))
 
 
+def free_arm_hang_loss(shoulder: torch.Tensor, wrist: torch.Tensor, max_rad: float) -> torch.Tensor:
+    """How far (radians) the free arm's shoulder -> wrist is from straight down beyond
+    ``max_rad``: shoulder, wrist (B, 3) -> (B,). It sees a hand held out in the air on a bent
+    elbow, which the upper arm's angles miss; a hanging arm, or one slightly forward or out,
+    costs nothing."""
+    arm = wrist - shoulder
+    from_down = torch.atan2(arm[:, :2].norm(dim=-1), -arm[:, 2])
+    return torch.relu(from_down - max_rad)
+
+
+def stance_loss(foot_left: torch.Tensor, foot_right: torch.Tensor, max_m: float) -> torch.Tensor:
+    """How far (m) the feet stand further apart on the floor plane than ``max_m``: the feet's
+    centres (B, 3) -> (B,). A straddle or a lunge costs; feet a shoulder width apart, or one
+    a step ahead, do not."""
+    return torch.relu((foot_left[:, :2] - foot_right[:, :2]).norm(dim=-1) - max_m)
+
+
 def crouch_loss(
     hips: torch.Tensor, knees: torch.Tensor, ankles: torch.Tensor, free_rad: float
 ) -> torch.Tensor:

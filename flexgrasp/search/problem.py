@@ -52,12 +52,14 @@ from flexgrasp.search.losses import (
     balance_loss,
     crouch_loss,
     flat_feet_loss,
+    free_arm_hang_loss,
     free_arm_loss,
     free_arm_out_loss,
     gaze_loss,
     hand_match_loss,
     obstacle_connectivity_loss,
     obstacle_intersection_loss,
+    stance_loss,
     static_effort_loss,
 )
 
@@ -72,15 +74,30 @@ LOSS_TERMS = (
     "effort",
     "free_arm_out",
     "crouch",
+    "free_arm_hang",
+    "stance",
 )
-POSTURE_TERMS = ("free_arm", "free_arm_out", "balance", "flat_feet", "effort", "crouch")
+POSTURE_TERMS = (
+    "free_arm",
+    "free_arm_out",
+    "free_arm_hang",
+    "balance",
+    "flat_feet",
+    "effort",
+    "crouch",
+    "stance",
+)
+#: the feet's segments (left, right)
+_FEET = (SEGMENTS.index("foot.L"), SEGMENTS.index("foot.R"))
 #: the posture terms each ablation switches off
 _POSTURE_OFF = {
-    "no_free_arm": ("free_arm", "free_arm_out"),
+    "no_free_arm": ("free_arm", "free_arm_out", "free_arm_hang"),
+    "no_free_arm_hang": ("free_arm_hang",),
     "no_balance": ("balance",),
     "no_flat_feet": ("flat_feet",),
     "no_effort": ("effort",),
     "no_crouch": ("crouch",),
+    "no_stance": ("stance",),
     "no_posture": POSTURE_TERMS,
     "paper": POSTURE_TERMS,
 }
@@ -217,11 +234,14 @@ class GraspProblem:
             "effort": s.w_effort,
             "free_arm_out": s.w_free_arm_out,
             "crouch": s.w_crouch,
+            "free_arm_hang": s.w_free_arm_hang,
+            "stance": s.w_stance,
         }
         for term in _POSTURE_OFF.get(s.ablation, ()):
             self.weights[term] = 0.0
         if self.two_handed:  # both arms hold the object
-            self.weights["free_arm"] = self.weights["free_arm_out"] = 0.0
+            for term in _POSTURE_OFF["no_free_arm"]:
+                self.weights[term] = 0.0
         #: pitch and roll from the pose-ground prior (else searched as candidate variables)
         self.use_ground_prior = s.ablation != "no_pose_ground"
         #: candidate variables held at their starting values
@@ -353,8 +373,7 @@ class GraspProblem:
         self.floor_candidates = torch.as_tensor(
             np.flatnonzero(np.isin(seg_ids, legs) | seat), device=self.device
         )
-        feet = [SEGMENTS.index("foot.L"), SEGMENTS.index("foot.R")]
-        self.feet_full = torch.isin(self.segments_full, torch.as_tensor(feet, device=self.device))
+        self.feet_full = torch.isin(self.segments_full, torch.as_tensor(_FEET, device=self.device))
         self.feet_search = self.feet_full[self.search_ids]
         self.heels_full = [torch.as_tensor(h, device=self.device) for h in sk.heels.values()]
         self.heels_search = [
@@ -367,6 +386,10 @@ class GraspProblem:
         chain = rest_joints[[sk.joints[n] for n in ("shoulder.L", "elbow.L", "wrist.L")]]
         arm_m = float(np.linalg.norm(np.diff(chain, axis=0), axis=1).sum())
         self.free_arm_drop_m = self.cfg.search.free_arm_drop * arm_m
+        # feet apart by more than this many of the body's hip widths cost
+        hips = rest_joints[[sk.joints[f"hip.{s}"] for s in "LR"]]
+        hip_width_m = float(np.linalg.norm(hips[0] - hips[1]))
+        self.max_stance_m = self.cfg.search.stance_hip_widths * hip_width_m
         # knees bend freely only as far as the object's height asks for
         height = float(self.scene.object_center[2])
         self.free_knee_rad = math.radians(free_knee_flexion_deg(height, posture.stoop_reach_m))
@@ -427,10 +450,13 @@ class GraspProblem:
         lateral = joints[:, legs[0][0]] - joints[:, legs[0][1]]  # hips, right to left
         lateral = torch.nn.functional.normalize(lateral * self._horizontal.to(lateral), dim=-1)
         max_out = math.radians(self.cfg.search.free_arm_out_deg)
+        max_hang = math.radians(self.cfg.search.free_arm_hang_deg)
         return {
             "free_arm": free_arm_loss(j["wrist.L"], j["shoulder.L"], self.free_arm_drop_m),
             "free_arm_out": free_arm_out_loss(j["shoulder.L"], j["elbow.L"], lateral, max_out),
+            "free_arm_hang": free_arm_hang_loss(j["shoulder.L"], j["wrist.L"], max_hang),
             "crouch": crouch_loss(*(joints[:, ids] for ids in legs), self.free_knee_rad),
+            "stance": stance_loss(centres[:, _FEET[0]], centres[:, _FEET[1]], self.max_stance_m),
             # every vertex of the final bodies may touch; of the subset, the floor candidates
             "balance": balance_loss(verts if full else verts[:, self.floor_candidates], com),
             "flat_feet": flat,

@@ -26,6 +26,7 @@ from flexgrasp.metrics import (
     pairwise_diversity_cm,
     two_hand_metrics,
 )
+from flexgrasp.models.base import SEGMENTS
 from flexgrasp.models.body_shape import sample_population
 from flexgrasp.posture import PostureModel, aggregate_posture, posture_measures
 from flexgrasp.result import Result
@@ -370,6 +371,17 @@ def _reach_of(body) -> tuple[float, str]:
     return MAX_REACH_HEIGHT_M * flat / MEAN_ADULT_FLAT_REACH_M, who
 
 
+def _free_hand_furniture_m(problem: GraspProblem, verts: np.ndarray) -> np.ndarray | None:
+    """(K, V, 3) final bodies -> (K,) their free (left) hand's distance to the furniture (m);
+    None for two-handed grasps (no hand is free) or a scene without furniture."""
+    if problem.two_handed or problem.obstacle_exact is None or not len(verts):
+        return None
+    sk = problem.body.skeleton
+    hand = np.flatnonzero(np.asarray(sk.segment_of_vertex) == SEGMENTS.index("hand.L"))
+    d = problem.obstacle_exact.unsigned_distance(verts[:, hand].reshape(-1, 3))
+    return d.reshape(len(verts), -1).min(1)
+
+
 def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Result:
     """Pose the kept candidates in full (all body and hand vertices; lowest vertex on the
     floor), compute their losses on all vertices and the paper's metrics."""
@@ -410,6 +422,7 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
         PostureModel.for_body(body),
         float(problem.scene.object_center[2]),
         free_arm=not problem.two_handed,
+        free_hand_furniture_m=_free_hand_furniture_m(problem, verts[finite]),
     )
     sides = _object_side_cm(problem, ev.joints.cpu().numpy()[finite], outcome, finite)
     for row, pose_row, side in zip(rows, posture, sides, strict=True):
