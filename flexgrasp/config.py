@@ -226,9 +226,11 @@ class SearchConfig:
     free_arm_drop: float = 0.45
     # the free upper arm costs (per unit of sine) pointing out to the side beyond this angle
     # (degrees; REBA's "abducted" is 45): free arms held out sideways, below the shoulder,
-    # were what raters rejected most after the crouches
+    # were what raters rejected most after the crouches. At 30 deg the searched arms sat at
+    # 25-30 deg, which a blind rater still called "held out"; anny's arm hanging by its
+    # thigh is at about 0 deg (its wrist 23 deg from straight down)
     w_free_arm_out: float = 0.5
-    free_arm_out_deg: float = 30.0
+    free_arm_out_deg: float = 15.0
     # the free arm's shoulder -> wrist costs (per radian) beyond this angle from straight down
     # (degrees): hands held out in the air on a bent elbow, the upper arm hanging, were what
     # was left after the two terms above (posture.free_arm_lifted flags them past 45 deg)

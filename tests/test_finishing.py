@@ -13,6 +13,7 @@ from flexgrasp.geometry.rotations import approach_frames
 from flexgrasp.geometry.sampling import fibonacci_sphere
 from flexgrasp.geometry.sdf import ExactSDF
 from flexgrasp.metrics import object_contact_penetration
+from flexgrasp.models.base import SEGMENTS
 from flexgrasp.scene import DEMO_SCENE, load_scene
 from flexgrasp.search import Models
 from flexgrasp.search.finishing import close_fingers, finish
@@ -78,10 +79,13 @@ def test_reach_brings_the_body_hand_onto_the_grasp(searched):
     assert torch.equal(searched, before.total)  # what the search chose them by
     a, b = _apart_mm(before, problem.body), _apart_mm(after, problem.body)
     assert "reach_s" in timings
-    # closer on the whole; no hand much further, but one the search left inside an obstacle,
-    # which the obstacle term pushes out, away from its (penetrating) grasp
-    hand_ids = problem.body.vertex_sets.right_hand
-    stuck = (problem.obstacle_sd(before.vertices[:, hand_ids]) < 0).any(1).numpy()
+    # closer on the whole; no hand much further, but one whose arm the search left inside an
+    # obstacle, which the obstacle term pushes out, away from its (penetrating) grasp
+    segments = np.asarray(problem.body.skeleton.segment_of_vertex)
+    arm_ids = np.flatnonzero(
+        np.isin(segments, [SEGMENTS.index(f"{s}.R") for s in ("upperarm", "forearm", "hand")])
+    )
+    stuck = (problem.obstacle_sd(before.vertices[:, arm_ids]) < 0).any(1).numpy()
     assert b.mean() < a.mean() - 1.0 and ((b < a + 1.0) | stuck).all(), (a, b, stuck)
     # only the right arm moved, by offsets of at most a few degrees per joint
     arm = problem.body.right_arm_joints
