@@ -254,7 +254,9 @@ class SearchConfig:
     # hand vertices within contact_band_m of the object to contact_gap_m of its surface,
     # pushing out any inside the object or the obstacles and the object's vertices out of the
     # hand (0 steps: fingers as decoded)
-    reach_steps: int = 30
+    # 30 steps (until session 15) left the worst hands 30-60 mm from their grasps in deep
+    # compartments; 90 took a fridge bottom's 16 from 28 to 21 mm mean, for 0.5 s more
+    reach_steps: int = 90
     reach_lr: float = 0.001  # radians per step (Adam): the hand moves ~0.5 mm a step
     contact_steps: int = 30
     contact_lr: float = 0.02  # radians per step (Adam)
