@@ -17,7 +17,7 @@ from flexgrasp.posture import POSTURE_METRIC_KEYS
 from flexgrasp.scene import DEMO_SCENE, SceneError, load_scene, scene_from_dict
 from flexgrasp.search import Models, grasp
 from flexgrasp.search.flex import _shrink_param
-from flexgrasp.search.problem import LOSS_TERMS
+from flexgrasp.search.problem import LOSS_TERMS, POSTURE_TERMS
 
 SMALL = [
     "search.latents=24",
@@ -451,19 +451,7 @@ def test_the_free_arm_and_balance_terms_lower_their_measures(posture_runs, ablat
     assert off.info["ablation"] == ablation
 
 
-@pytest.mark.parametrize(
-    "term",
-    [
-        "free_arm",
-        "free_arm_out",
-        "free_arm_hang",
-        "balance",
-        "flat_feet",
-        "effort",
-        "crouch",
-        "stance",
-    ],
-)
+@pytest.mark.parametrize("term", POSTURE_TERMS)
 def test_each_posture_term_pulls_the_pose_towards_less_of_it(models, demo_scene, term):
     # the smaller terms barely move a 24-iteration search; their gradient must still point the
     # pose latents to less of the measure: a step against it lowers it
@@ -495,7 +483,7 @@ def test_each_posture_term_pulls_the_pose_towards_less_of_it(models, demo_scene,
 
 
 def test_posture_terms_are_cheap_to_switch_off(models, demo_scene):
-    from flexgrasp.search.problem import POSTURE_TERMS, GraspProblem
+    from flexgrasp.search.problem import GraspProblem
 
     on = GraspProblem(demo_scene, models, small())
     off = GraspProblem(demo_scene, models, small("search.ablation=no_posture"))
