@@ -87,12 +87,13 @@ def test_reach_brings_the_body_hand_onto_the_grasp(searched):
     )
     stuck = (problem.obstacle_sd(before.vertices[:, arm_ids]) < 0).any(1).numpy()
     assert b.mean() < a.mean() - 1.0 and ((b < a + 1.0) | stuck).all(), (a, b, stuck)
-    # only the right arm moved, by offsets of at most a few degrees per joint
+    # only the right arm moved, by offsets of a few degrees per joint: Adam moves each of the
+    # three axis-angle components by about lr a step at most (90 steps of 1 mrad: ~9 deg)
     arm = problem.body.right_arm_joints
     others = np.setdiff1d(np.arange(problem.body.num_body_joints), arm)
     assert torch.equal(after.body_pose[:, others], before.body_pose[:, others])
     moved = (after.body_pose[:, arm] - before.body_pose[:, arm]).norm(dim=-1)
-    assert 0 < float(moved.max()) < np.deg2rad(5)
+    assert 0 < float(moved.max()) < np.deg2rad(10)
     # the pose-ground prior's orientation and the floor contact are kept
     assert torch.equal(after.global_orient, before.global_orient)
     assert float(after.vertices[..., 2].amin(1).abs().max()) < 1e-5
