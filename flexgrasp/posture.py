@@ -262,10 +262,18 @@ def segment_centres(average: torch.Tensor, vertices: torch.Tensor) -> torch.Tens
     return out.index_add(1, segment, vertices * weight[:, None])
 
 
+#: the feet's segments (left, right)
+FEET = (SEGMENTS.index("foot.L"), SEGMENTS.index("foot.R"))
+
+
 def feet_apart_m(centres: torch.Tensor) -> torch.Tensor:
     """(B, S, 3) segment centres -> (B,) the horizontal distance (m) between the feet's."""
-    left, right = SEGMENTS.index("foot.L"), SEGMENTS.index("foot.R")
-    return (centres[:, left, :2] - centres[:, right, :2]).norm(dim=-1)
+    return (centres[:, FEET[0], :2] - centres[:, FEET[1], :2]).norm(dim=-1)
+
+
+def free_hand_ids(sk: Skeleton) -> np.ndarray:
+    """The free (left) hand's vertex indices."""
+    return np.flatnonzero(np.asarray(sk.segment_of_vertex) == SEGMENTS.index("hand.L"))
 
 
 def centre_of_mass(centres: torch.Tensor, segment_mass: torch.Tensor) -> torch.Tensor:
@@ -451,7 +459,7 @@ def free_hand_rests(
     something: a vertex of it within :data:`REST_CONTACT_M` of the legs, hips or trunk, or of
     the floor; or furniture_m (K,), the hand's distance to the furniture, within it."""
     seg = np.asarray(sk.segment_of_vertex)
-    hand = np.flatnonzero(seg == SEGMENTS.index("hand.L"))
+    hand = free_hand_ids(sk)
     rest = np.flatnonzero(np.isin(seg, [SEGMENTS.index(s) for s in _REST_SEGMENTS]))
     out = np.zeros(len(vertices), bool)
     for k, v in enumerate(vertices):

@@ -30,6 +30,7 @@ from flexgrasp.models.base import SEGMENTS
 from flexgrasp.models.mirror import mirror_permutation, mirror_points, mirror_rotmat
 from flexgrasp.posture import (
     EFFORT_JOINTS,
+    FEET,
     PostureModel,
     centre_of_mass,
     effort_weights,
@@ -87,8 +88,6 @@ POSTURE_TERMS = (
     "crouch",
     "stance",
 )
-#: the feet's segments (left, right)
-_FEET = (SEGMENTS.index("foot.L"), SEGMENTS.index("foot.R"))
 #: the posture terms each ablation switches off
 _POSTURE_OFF = {
     "no_free_arm": ("free_arm", "free_arm_out", "free_arm_hang"),
@@ -373,7 +372,7 @@ class GraspProblem:
         self.floor_candidates = torch.as_tensor(
             np.flatnonzero(np.isin(seg_ids, legs) | seat), device=self.device
         )
-        self.feet_full = torch.isin(self.segments_full, torch.as_tensor(_FEET, device=self.device))
+        self.feet_full = torch.isin(self.segments_full, torch.as_tensor(FEET, device=self.device))
         self.feet_search = self.feet_full[self.search_ids]
         self.heels_full = [torch.as_tensor(h, device=self.device) for h in sk.heels.values()]
         self.heels_search = [
@@ -387,9 +386,7 @@ class GraspProblem:
         arm_m = float(np.linalg.norm(np.diff(chain, axis=0), axis=1).sum())
         self.free_arm_drop_m = self.cfg.search.free_arm_drop * arm_m
         # feet apart by more than this many of the body's hip widths cost
-        hips = rest_joints[[sk.joints[f"hip.{s}"] for s in "LR"]]
-        hip_width_m = float(np.linalg.norm(hips[0] - hips[1]))
-        self.max_stance_m = self.cfg.search.stance_hip_widths * hip_width_m
+        self.max_stance_m = self.cfg.search.stance_hip_widths * posture.hip_width_m
         # knees bend freely only as far as the object's height asks for
         height = float(self.scene.object_center[2])
         self.free_knee_rad = math.radians(free_knee_flexion_deg(height, posture.stoop_reach_m))
@@ -456,7 +453,7 @@ class GraspProblem:
             "free_arm_out": free_arm_out_loss(j["shoulder.L"], j["elbow.L"], lateral, max_out),
             "free_arm_hang": free_arm_hang_loss(j["shoulder.L"], j["wrist.L"], max_hang),
             "crouch": crouch_loss(*(joints[:, ids] for ids in legs), self.free_knee_rad),
-            "stance": stance_loss(centres[:, _FEET[0]], centres[:, _FEET[1]], self.max_stance_m),
+            "stance": stance_loss(centres[:, FEET[0]], centres[:, FEET[1]], self.max_stance_m),
             # every vertex of the final bodies may touch; of the subset, the floor candidates
             "balance": balance_loss(verts if full else verts[:, self.floor_candidates], com),
             "flat_feet": flat,

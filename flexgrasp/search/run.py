@@ -26,9 +26,8 @@ from flexgrasp.metrics import (
     pairwise_diversity_cm,
     two_hand_metrics,
 )
-from flexgrasp.models.base import SEGMENTS
 from flexgrasp.models.body_shape import sample_population
-from flexgrasp.posture import PostureModel, aggregate_posture, posture_measures
+from flexgrasp.posture import PostureModel, aggregate_posture, free_hand_ids, posture_measures
 from flexgrasp.result import Result
 from flexgrasp.scene import (
     MAX_REACH_HEIGHT_M,
@@ -376,8 +375,7 @@ def _free_hand_furniture_m(problem: GraspProblem, verts: np.ndarray) -> np.ndarr
     None for two-handed grasps (no hand is free) or a scene without furniture."""
     if problem.two_handed or problem.obstacle_exact is None or not len(verts):
         return None
-    sk = problem.body.skeleton
-    hand = np.flatnonzero(np.asarray(sk.segment_of_vertex) == SEGMENTS.index("hand.L"))
+    hand = free_hand_ids(problem.body.skeleton)
     d = problem.obstacle_exact.unsigned_distance(verts[:, hand].reshape(-1, 3))
     return d.reshape(len(verts), -1).min(1)
 
