@@ -66,6 +66,16 @@ MAX_TWO_HAND_WIDTH_M = 0.60  # two hands hold an object up to about shoulder wid
 #: ``hand: auto`` takes an object with both hands when it spans more than this (m) in two
 #: directions (a box or a basin; every GRAB object spans at most 0.15 m in its second)
 TWO_HAND_SPAN_M = 0.20
+#: a two-handed grasp holds the object by two opposite sides: each needs this much free room
+#: (m) beside it, out to the nearest obstacle. The embedded hand's palm is 4.3 cm thick
+#: (fingers flat), the obstacles are thickened by 5 mm, and a palm pressed flat on a side
+#: still tilts a little: 6 cm. A box wedged into a compartment is slid out before anyone can
+#: hold it by its sides.
+TWO_HAND_ROOM_M = 0.06
+#: the hand gets there on a straight way out this long (m): the forearm and most of the upper
+#: arm, from a shoulder outside the furniture
+ARM_WAY_M = 0.7
+ARM_STEPS = np.arange(0.01, ARM_WAY_M + 1e-9, 0.01)
 MAX_REACH_HEIGHT_M = 2.20  # the object's lowest point must be at most this high
 #: the mean adult's flat-footed reach (m, shoulder height + arm at rest): other bodies reach
 #: MAX_REACH_HEIGHT_M scaled by their own flat-footed reach over this
@@ -418,11 +428,81 @@ def _enclosed(obstacle_sd, center: np.ndarray, rays: int = 256, reach_m: float =
     return bool(hit.all())
 
 
+def side_room_m(
+    obstacle_sd, points: np.ndarray, direction: np.ndarray, reach_m: float = 0.3
+) -> float:
+    """Free room (m) beside an object on its side facing the horizontal ``direction``: along
+    it from the object's surface, marched in 5 mm steps at mid-height, on three lines across
+    that side (its centre and halfway to each edge); the median of the three counts (a palm
+    covers about half a side, so two of them must be clear: a box turned in a compartment,
+    its corners at the walls, has room only towards one end). A line's room counts only where
+    an arm can get into it: from a point in it (up to 3 cm from the surface), a straight way
+    out clear for an arm's length (:data:`ARM_WAY_M`), upwards or along the side either way
+    (a drawer pulled out only part of the way leaves its sides under the closed drawer above,
+    boxed in by the drawer's front and back). A step within 5 mm of an obstacle is a hit, so
+    no wall is stepped over. ``reach_m`` when nothing is hit.
+
+    obstacle_sd: points (N, 3) -> signed distances (N,) (m, numpy); points: (P, 3) on the
+    object's surface, at most ~2 cm apart (metres); direction: (3,) horizontal."""
+    p = np.asarray(points, dtype=np.float64)
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    across = np.array([-d[1], d[0], 0.0])
+    out, side, z = p @ d, p @ across, p[:, 2]
+    low, high = z.min(), z.max()
+    middle = np.abs(z - (low + high) / 2) <= (high - low) / 4 + 1e-6
+    width = side.max() - side.min()
+    steps = np.arange(0.0, reach_m + 1e-9, 0.005)
+    rooms = []
+    for offset in (-width / 4, 0.0, width / 4):
+        line = (side.max() + side.min()) / 2 + offset
+        near = middle & (np.abs(side - line) <= 0.015)
+        if not near.any():
+            rooms.append(0.0)  # no surface there to hold
+            continue
+        start = d * out[near].max() + across * line  # where the line leaves the surface
+        start[2] = (low + high) / 2
+        hit = np.flatnonzero(obstacle_sd(start + steps[:, None] * d) < 0.005)
+        room = float(steps[hit[0]]) if len(hit) else reach_m
+        slot = start + d * min(room / 2, 0.03)
+        ways = np.stack([np.array([0.0, 0.0, 1.0]), across, -across])
+        along = slot + ARM_STEPS[None, :, None] * ways[:, None, :]  # (3, steps, 3)
+        blocked = (obstacle_sd(along.reshape(-1, 3)).reshape(3, -1) < 0.005).any(1)
+        rooms.append(0.0 if blocked.all() else room)
+    return float(np.median(rooms))
+
+
+def surface_points(mesh: trimesh.Trimesh, spacing_m: float = 0.01) -> np.ndarray:
+    """(P, 3) points on the mesh's surface about ``spacing_m`` apart, and its vertices (seeded:
+    the same mesh gives the same points)."""
+    count = int(np.clip(mesh.area / spacing_m**2, 100, 20000))
+    sampled, _ = trimesh.sample.sample_surface(mesh, count, seed=0)
+    return np.concatenate([np.asarray(mesh.vertices), sampled])
+
+
+def two_hand_room_m(obstacle_sd, points: np.ndarray, directions: int = 8) -> tuple[float, float]:
+    """(room (m), heading (rad)) of the pair of opposite horizontal sides with the most room
+    for two hands: the smaller room of each pair (:func:`side_room_m`; points (P, 3) on the
+    object's surface), over ``directions`` headings in [0, pi); the heading is that of the
+    first side, from +x."""
+    best = (-1.0, 0.0)
+    for a in np.arange(directions) * np.pi / directions:
+        d = np.array([np.cos(a), np.sin(a), 0.0])
+        room = min(side_room_m(obstacle_sd, points, d), side_room_m(obstacle_sd, points, -d))
+        best = max(best, (room, float(a)))
+    return best
+
+
 def needs_two_hands(scene: Scene) -> bool:
     """Whether ``hand: auto`` grasps this object with both hands: too large for one hand
     (:func:`check_object`), or spanning more than :data:`TWO_HAND_SPAN_M` in two directions,
     and within what two hands hold."""
-    extents = oriented_extents(scene.object_mesh.vertices)
+    return object_needs_two_hands(scene.object_mesh.vertices)
+
+
+def object_needs_two_hands(vertices: np.ndarray) -> bool:
+    """:func:`needs_two_hands` for an object's vertices (V, 3) alone (metres)."""
+    extents = oriented_extents(vertices)
     fits_two = extents[0] <= MAX_TWO_HAND_WIDTH_M and extents[-1] <= MAX_OBJECT_EXTENT_M
     return fits_two and (extents[0] > MAX_GRIP_WIDTH_M or extents[1] > TWO_HAND_SPAN_M)
 
@@ -463,10 +543,12 @@ def check_object(
     return None
 
 
-def check_surroundings(scene: Scene, obstacle_sd) -> str | None:
-    """Why the obstacles leave no way to the object (inside one, enclosed), or None.
+def check_surroundings(scene: Scene, obstacle_sd, hands: int = 1) -> str | None:
+    """Why the obstacles leave no way to the object (inside one, enclosed, no room for two
+    hands beside it), or None.
 
-    obstacle_sd: points (N, 3) -> signed distances (N,) to the obstacles (m, numpy)."""
+    obstacle_sd: points (N, 3) -> signed distances (N,) to the obstacles (m, numpy); hands: 2
+    for a two-handed grasp, which needs :data:`TWO_HAND_ROOM_M` beside two opposite sides."""
     if not scene.obstacles:
         return None
     if (obstacle_sd(np.asarray(scene.object_mesh.vertices)) < 0).mean() > 0.5:
@@ -483,6 +565,15 @@ def check_surroundings(scene: Scene, obstacle_sd) -> str | None:
             f"no floor to stand on within {MAX_REACH_DISTANCE_M} m of the object (horizontally): "
             f"the nearest spot clear of obstacles from the floor to 1.3 m is {where}"
         )
+    if hands == 2:
+        room, heading = two_hand_room_m(obstacle_sd, surface_points(scene.object_mesh))
+        if room < TWO_HAND_ROOM_M:
+            return (
+                f"no room for two hands beside the object: it has at most {100 * room:.1f} cm "
+                f"free on two opposite sides (heading {np.degrees(heading):.0f} deg from +x), and "
+                f"a hand needs {100 * TWO_HAND_ROOM_M:.0f} cm; move it away from the walls, or "
+                "grasp it with one hand if it fits one (hand: right)"
+            )
     return None
 
 
@@ -516,6 +607,10 @@ __all__ = [
     "check_surroundings",
     "load_scene",
     "needs_two_hands",
+    "object_needs_two_hands",
     "scene_from_dict",
+    "side_room_m",
+    "surface_points",
+    "two_hand_room_m",
     "validate_scene",
 ]

@@ -294,3 +294,94 @@ def test_run_labels_tell_settings_apart():
     assert run_label(Config().with_preset("fast")) == "flex N=128 it=250"
     assert run_label(Config().with_overrides(["search.hand=left"])) == "flex left hand"
     assert run_label(Config().with_overrides(["search.hand=both"])) == "flex both hands"
+
+
+def _compartment(inner_width: float) -> trimesh.Trimesh:
+    """An open-fronted compartment (floor, back, two sides; 2 cm boards) ``inner_width`` wide
+    inside, 0.4 m deep and high, its floor's top at z = 0, its front towards -y."""
+    w, t = inner_width, 0.02
+    boards = [
+        ((w + 2 * t, 0.4, t), (0, 0.2, -t / 2)),
+        ((w + 2 * t, t, 0.4), (0, 0.4 + t / 2, 0.2)),
+        ((t, 0.4, 0.4), (-(w + t) / 2, 0.2, 0.2)),
+        ((t, 0.4, 0.4), ((w + t) / 2, 0.2, 0.2)),
+    ]
+    parts = []
+    for size, at in boards:
+        b = trimesh.creation.box(size)
+        b.apply_translation(at)
+        parts.append(b)
+    return trimesh.util.concatenate(parts)
+
+
+def test_two_hand_room_beside_a_box_in_a_compartment():
+    """A 40 cm box: 2 cm from each side wall of a 44 cm compartment leaves no room for a hand
+    there (it is found towards the front and back, along y, but the back wall is 5 cm away);
+    a 60 cm compartment leaves 10 cm each side; a table leaves all the room there is."""
+    from flexgrasp.scene import TWO_HAND_ROOM_M, side_room_m, surface_points, two_hand_room_m
+
+    box = trimesh.creation.box((0.40, 0.30, 0.24))
+    box.apply_translation([0.0, 0.2 + 0.025, 0.12])
+    v = surface_points(box)
+    x = np.array([1.0, 0.0, 0.0])
+    for width, expect in ((0.44, 0.02), (0.60, 0.10)):
+        sdf = ExactSDF([_compartment(width)], margin_m=0.0)
+
+        def sd(p, sdf=sdf):
+            return sdf.query(p)[0]
+
+        for d in (x, -x):  # within the 5 mm step and the 5 mm hit distance
+            assert expect - 0.011 <= side_room_m(sd, v, d) <= expect, (width, d)
+        room, _ = two_hand_room_m(sd, v)
+        assert (room >= TWO_HAND_ROOM_M) == (width == 0.60), width
+    assert side_room_m(lambda p: np.full(len(p), 1.0), v, x, reach_m=0.3) == 0.3
+
+
+def test_check_surroundings_refuses_two_hands_without_room():
+    from flexgrasp.benchmark.large import large_objects
+    from flexgrasp.scene import Scene, check_surroundings
+
+    for width, refused in ((0.44, True), (0.60, False)):
+        box = large_objects()["box40"]
+        box.apply_translation([0.0, 0.2 + 0.025 - box.bounds[:, 1].mean(), 0.0])
+        shelf = _compartment(width)
+        shelf.apply_translation([0, 0, 0.8])
+        box.apply_translation([0, 0, 0.8])
+        scene = Scene(box, [shelf], name="box", hand="both")
+        sdf = ExactSDF(scene.obstacles, margin_m=0.0)
+
+        def sd(p, sdf=sdf):
+            return sdf.query(p)[0]
+
+        reason = check_surroundings(scene, sd, hands=2)
+        assert (reason is not None and "no room for two hands" in reason) == refused, reason
+        assert check_surroundings(scene, sd, hands=1) is None  # one hand: no such need
+
+
+def test_a_two_handed_object_is_placed_with_room_beside_it():
+    """The large set's placements keep room for a hand beside the object's left and right
+    sides; without the requirement, a 35 cm box lands against a cupboard's wall."""
+    from flexgrasp.benchmark.large import large_objects
+    from flexgrasp.benchmark.placement import _hand_room, place_object
+    from flexgrasp.benchmark.receptacles import receptacle_by_name
+    from flexgrasp.scene import TWO_HAND_ROOM_M
+
+    rec = receptacle_by_name()["cupboard_bottom_left"]
+    box = large_objects()["box35"]
+    v = np.asarray(box.vertices)
+    rooms = {True: [], False: []}
+    for seed in range(6):
+        for need in (True, False):
+            placed = place_object(
+                v,
+                [v],
+                rec,
+                "up",
+                np.random.default_rng(seed),
+                hand_room_m=TWO_HAND_ROOM_M if need else None,
+            )
+            if placed is not None:
+                w = v @ placed.rotation.T + placed.translation
+                rooms[need].append(_hand_room(rec, placed.state, w))
+    assert rooms[True] and min(rooms[True]) >= TWO_HAND_ROOM_M
+    assert min(rooms[False]) < TWO_HAND_ROOM_M

@@ -666,6 +666,28 @@ def test_a_two_handed_grasp_keeps_both_palms_on_a_40cm_box(models):
     assert result.metrics["both_hands_pct"] >= 0
 
 
+def test_two_hands_are_refused_for_a_box_wedged_between_walls(models):
+    """A 40 cm box in a 44 cm wide compartment: no room for a hand beside either side, so the
+    two-handed search says so before searching."""
+    from flexgrasp.benchmark.large import large_objects
+    from flexgrasp.scene import Scene
+
+    box = large_objects()["box40"]
+    parts = []
+    for size, at in (  # floor, back and two sides (2 cm boards) of a shelf at 0.8 m
+        ((0.48, 0.4, 0.02), (0, 0.2, 0.79)),
+        ((0.48, 0.02, 0.4), (0, 0.41, 1.0)),
+        ((0.02, 0.4, 0.4), (-0.23, 0.2, 1.0)),
+        ((0.02, 0.4, 0.4), (0.23, 0.2, 1.0)),
+    ):
+        b = trimesh.creation.box(size)
+        b.apply_translation(at)
+        parts.append(b)
+    box.apply_translation([0.0, 0.22 - box.bounds[:, 1].mean(), 0.8])
+    result = grasp(Scene(box, parts, name="wedged", hand="both"), small(), models=models)
+    assert not result.feasible and "no room for two hands" in result.reason, result.reason
+
+
 def test_auto_takes_two_hands_for_an_object_only_two_can_hold():
     from flexgrasp.benchmark.large import large_objects
     from flexgrasp.data.objects import load_object

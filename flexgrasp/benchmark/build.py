@@ -3,7 +3,9 @@
 Every GRAB object (myosuite 2.12.2) is dropped by MuJoCo on every receptacle of
 :mod:`flexgrasp.benchmark.receptacles`, upright (``up``) and in any orientation (``all``,
 fallen), in a seeded state of the receptacle's articulation; instances that do not come to
-rest on the support within 6 attempts are left out. Each instance has its own seed (from
+rest on the support within 6 attempts are left out; so are those of an object held with both
+hands (the large set) without room for a hand beside its left and right sides
+(:data:`flexgrasp.scene.TWO_HAND_ROOM_M`). Each instance has its own seed (from
 the build seed and its names), so the set does not depend on the order or the number of
 workers. Written in the ReplicaGrasp format plus ``manifest.json``, with a validation split
 of 500 instances ordered round-robin over the receptacles.
@@ -32,6 +34,7 @@ from flexgrasp.benchmark.replicagrasp import (
     write_receptacles,
 )
 from flexgrasp.data.objects import GRAB_OBJECTS, contact_pieces, load_object_raw
+from flexgrasp.scene import TWO_HAND_ROOM_M, object_needs_two_hands
 
 ORIENTATIONS = ("up", "all")
 
@@ -71,7 +74,10 @@ def _place_one(args: tuple[int, str, str, str]) -> dict | None:
     rec = _RECEPTACLES[rec_name]
     mesh, pieces = _object(obj)
     rng = _instance_seed(seed, obj, rec_name, orientation)
-    placed = place_object(np.asarray(mesh.vertices), pieces, rec, orientation, rng)
+    v = np.asarray(mesh.vertices)
+    # a box or basin is held by both hands: it needs room beside both sides
+    room = TWO_HAND_ROOM_M if object_needs_two_hands(v) else None
+    placed = place_object(v, pieces, rec, orientation, rng, hand_room_m=room)
     if placed is None:
         return None
     centre = (np.asarray(mesh.vertices) @ placed.rotation.T + placed.translation).mean(0)

@@ -1,6 +1,7 @@
 """Placing an object on a receptacle by physics: MuJoCo drops it from just above the
 support, simulates 5 s, and keeps the pose only if the object is then at rest on that
-support (not fallen off, not tipped onto another surface)."""
+support (not fallen off, not tipped onto another surface) and, for an object held with both
+hands, with room for a hand beside its left and right sides."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from flexgrasp.benchmark.receptacles import Receptacle
 from flexgrasp.physics import simulate_drop
+from flexgrasp.scene import side_room_m
 
 REST_SECONDS = 5.0
 
@@ -33,9 +35,15 @@ def place_object(
     orientation: str,
     rng: np.random.Generator,
     attempts: int = 6,
+    hand_room_m: float | None = None,
 ) -> Placement | None:
     """Drop the object (raw vertices (V, 3)) on the receptacle: ``orientation`` "up" (upright,
-    random yaw) or "all" (any rotation). None if no attempt ends at rest on the support."""
+    random yaw) or "all" (any rotation). None if no attempt ends at rest on the support.
+
+    hand_room_m: for a two-handed object, the free room (m) its left and right sides (-x, +x:
+    the furniture faces -y, where a person stands) must keep out to the furniture
+    (:func:`flexgrasp.scene.side_room_m`); the drop position then leaves that room where the
+    support is wide enough."""
     if orientation not in ("up", "all"):
         raise ValueError(f"orientation must be 'up' or 'all', got '{orientation}'")
     state = int(rng.integers(len(receptacle.states)))
@@ -54,6 +62,8 @@ def place_object(
             continue  # does not fit under whatever is above the support
         half = (hi[:2] - lo[:2]) / 2
         room = np.maximum(np.asarray(sup.size) / 2 - half, 0.0)
+        if hand_room_m is not None:  # the support's edges are at most this far from walls
+            room[0] = max(room[0] - hand_room_m, 0.0)
         xy = np.asarray(sup.center) + rng.uniform(-1, 1, 2) * room
         t0 = np.array([*(xy - (lo[:2] + hi[:2]) / 2), sup.height + 0.005 - lo[2]])
         R, t, speed, spin = simulate_drop(pieces, receptacle.states[state], R0, t0, REST_SECONDS)
@@ -68,9 +78,25 @@ def place_object(
             and inside
             and np.isfinite(t).all()
             and not _inside_furniture(receptacle, w)
+            and (hand_room_m is None or _hand_room(receptacle, state, w) >= hand_room_m)
         ):
             return Placement(t, R, state, attempt, support)
     return None
+
+
+def _hand_room(receptacle: Receptacle, state: int, vertices: np.ndarray) -> float:
+    """The smaller free room (m) beside the placed object's left and right sides (vertices
+    (V, 3) of an object meshed finely enough to stand for its surface: the large set's edges
+    are 2 cm long)."""
+    from flexgrasp.geometry.sdf import ExactSDF
+
+    sdf = receptacle.furniture_sdf or ExactSDF([receptacle.mesh(state)], margin_m=0.0)
+
+    def sd(points: np.ndarray) -> np.ndarray:
+        return sdf.query(points)[0]
+
+    x = np.array([1.0, 0.0, 0.0])
+    return min(side_room_m(sd, vertices, x), side_room_m(sd, vertices, -x))
 
 
 def _inside_furniture(receptacle: Receptacle, vertices: np.ndarray, depth_m: float = 0.005) -> bool:

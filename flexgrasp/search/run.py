@@ -137,7 +137,7 @@ def _prepare(scene: Scene, cfg: Config, models: Models | None, info: dict) -> Gr
         p = torch.as_tensor(points, dtype=torch.float32, device=problem.device)
         return problem.obstacle_sd(p).cpu().numpy() + cfg.geometry.obstacle_margin_m
 
-    reason = check_surroundings(scene, obstacle_sd)
+    reason = check_surroundings(scene, obstacle_sd, hands=hands)
     info["timings"]["prepare_s"] = round(time.perf_counter() - t0, 3)
     info["enclosed_pockets_m3"] = round(problem.enclosed_m3, 4)
     if reason is not None:
