@@ -212,6 +212,12 @@ class SearchConfig:
     w_hand_match: float = 20.0
     w_obstacle: float = 1000.0
     w_gaze: float = 0.01
+    # two-handed searches only (search.hand=both; not in the paper): the decoded grasps' own
+    # hand vertices kept out of the obstacles, as the obstacle term keeps the body's (mean
+    # |min(0, sd)|). The left grasp starts as the right's mirror image, not where there is
+    # room, so a grasp inside a wall was common; the body's hand could then match it or keep
+    # out of the wall, not both (0: off)
+    w_grasp_obstacle: float = 1000.0
     # posture terms (not in the paper; docs/method.md "Posture terms"): per metre of free wrist
     # above its shoulder's drop, of centre of mass outside the support, of heel lift on tiptoe;
     # per N m of gravity torque
@@ -401,6 +407,7 @@ BOUNDS: dict[str, Bounds] = {
     "search.w_hand_match": _WEIGHT,
     "search.w_obstacle": _WEIGHT,
     "search.w_gaze": _WEIGHT,
+    "search.w_grasp_obstacle": _WEIGHT,
     "search.w_free_arm": _WEIGHT,
     "search.w_balance": _WEIGHT,
     "search.w_flat_feet": _WEIGHT,

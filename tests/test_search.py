@@ -482,6 +482,52 @@ def test_each_posture_term_pulls_the_pose_towards_less_of_it(models, demo_scene,
     assert any(lowered)
 
 
+def test_the_grasp_obstacle_term_turns_two_grasps_out_of_the_walls(models, demo_scene):
+    """Two-handed problems keep the decoded grasps themselves out of the obstacles: the
+    term's gradient turns the approach (and the left grasp's own turn) to less of it; one
+    hand (the paper's FLEX) has no such term."""
+    from flexgrasp.benchmark.large import large_objects
+    from flexgrasp.scene import Scene
+    from flexgrasp.search.problem import GraspProblem
+    from flexgrasp.search.start import candidates_from, initial_state, seeded_mapping_net
+
+    assert GraspProblem(demo_scene, models, small()).weights["grasp_obstacle"] == 0
+    box = large_objects()["box40"]
+    parts = []
+    for size, at in (  # a 50 cm wide shelf compartment at 0.8 m: 5 cm beside the box
+        ((0.54, 0.45, 0.02), (0, 0.225, 0.79)),
+        ((0.54, 0.02, 0.5), (0, 0.46, 1.05)),
+        ((0.02, 0.45, 0.5), (-0.26, 0.225, 1.05)),
+        ((0.02, 0.45, 0.5), (0.26, 0.225, 1.05)),
+    ):
+        b = trimesh.creation.box(size)
+        b.apply_translation(at)
+        parts.append(b)
+    box.apply_translation([0.0, 0.22 - box.bounds[:, 1].mean(), 0.8])
+    scene = Scene(box, parts, name="shelf", hand="both")
+    problem = GraspProblem(scene, models, small("search.hand=both"))
+    assert problem.weights["grasp_obstacle"] > 0
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        z = torch.randn(128, 512, generator=gen)
+        cand = candidates_from(seeded_mapping_net(problem)(z), initial_state(problem, 128, gen))
+    before = problem.evaluate(cand).terms["grasp_obstacle"]
+    rows = torch.nonzero(before > 0).squeeze(1)[:32]
+    assert len(rows) > 0, "no starting grasp is inside the compartment's walls"
+    cand = cand.index(rows)
+    cand.alpha.requires_grad_(True)
+    value = problem.evaluate(cand).terms["grasp_obstacle"]
+    value.sum().backward()
+    grad = cand.alpha.grad
+    lowered = []
+    for step in (0.3, 0.1, 0.03):
+        moved = cand.index(slice(None))
+        moved.alpha = (cand.alpha - step * grad / grad.norm(dim=1, keepdim=True)).detach()
+        with torch.no_grad():
+            lowered.append(float(problem.evaluate(moved).terms["grasp_obstacle"].sum()))
+    assert min(lowered) < float(value.sum())
+
+
 def test_posture_terms_are_cheap_to_switch_off(models, demo_scene):
     from flexgrasp.search.problem import GraspProblem
 

@@ -77,6 +77,7 @@ LOSS_TERMS = (
     "crouch",
     "free_arm_hang",
     "stance",
+    "grasp_obstacle",
 )
 POSTURE_TERMS = (
     "free_arm",
@@ -235,6 +236,9 @@ class GraspProblem:
             "crouch": s.w_crouch,
             "free_arm_hang": s.w_free_arm_hang,
             "stance": s.w_stance,
+            # the grasps' own hands out of the obstacles: two-handed problems only (and off
+            # with the obstacle term)
+            "grasp_obstacle": s.w_grasp_obstacle if self.two_handed and w_obstacle else 0.0,
         }
         for term in _POSTURE_OFF.get(s.ablation, ()):
             self.weights[term] = 0.0
@@ -572,14 +576,20 @@ class GraspProblem:
         joints = out.joints + transl[:, None]
         posture = self._posture_terms(verts, joints, full)
         hand_match = hand_match_loss(body_hand, grasp_hand, weights_h)
+        grasp_obstacle = torch.zeros_like(hand_match)
         if left is not None:  # both hands on their grasps, each weighted as the paper's one
             hand_match = hand_match + hand_match_loss(*left_pair, weights_h)
+            if self.weights["grasp_obstacle"] > 0:
+                grasp_obstacle = obstacle_intersection_loss(
+                    self.obstacle_sd(torch.cat([grasp.vertices, left.vertices], 1))
+                )
         terms = {
             "hand_match": hand_match,
             "obstacle_inter": obstacle_intersection_loss(sd_all),
             "obstacle_conn": obstacle_connectivity_loss(sd_coarse, self.coarse_edges),
             "gaze": gaze_loss(back, front, self.object_center.to(verts)),
             **posture,
+            "grasp_obstacle": grasp_obstacle,
         }
         total = sum(self.weights[k] * terms[k] for k in LOSS_TERMS)
         return Evaluation(
