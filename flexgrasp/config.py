@@ -276,6 +276,10 @@ class SearchConfig:
     # anny 1, GrabNet 3)
     grasp_refine_iters: int | None = None
     grasp_refine_from_iter: int = 450  # before this, CoarseNet alone (4x cheaper)
+    # two-handed searches read every body vertex (not the 937 of the subset) in their last
+    # this many iterations (0: never): a head or a foot grazing a board in a compartment was
+    # a patch of a few hundred vertices that fell between the subset's (61 on the head)
+    two_hand_full_body_iters: int = 100
     # start: pelvis at U(min, min + radius) from the object, on free floor, facing it +- spread
     init_transl_radius_m: float = 0.5
     init_min_distance_m: float = 0.25
@@ -433,6 +437,7 @@ BOUNDS: dict[str, Bounds] = {
     "search.hand_match_vertices": Bounds(0, 1e5),
     "search.grasp_refine_iters": Bounds(0, 20),
     "search.grasp_refine_from_iter": _ITER,
+    "search.two_hand_full_body_iters": _ITER,
     "search.init_transl_radius_m": Bounds(0, 5, open_low=True),
     "search.init_min_distance_m": Bounds(0, 5),
     "search.init_yaw_spread_rad": Bounds(0, 6.2832),

@@ -526,6 +526,13 @@ def test_the_grasp_obstacle_term_turns_two_grasps_out_of_the_walls(models, demo_
         with torch.no_grad():
             lowered.append(float(problem.evaluate(moved).terms["grasp_obstacle"].sum()))
     assert min(lowered) < float(value.sum())
+    # the search's last iterations read every vertex (two_hand_full_body_iters): the full
+    # evaluation is differentiable too, and reads the grasps' every hand vertex
+    cand.alpha.grad = None
+    full = problem.evaluate(cand, full=True)
+    assert full.grasp_vertices.shape[1] > 1000  # anny's hand has 1,609
+    full.total.sum().backward()
+    assert torch.isfinite(cand.alpha.grad).all() and cand.alpha.grad.abs().sum() > 0
 
 
 def test_posture_terms_are_cheap_to_switch_off(models, demo_scene):

@@ -130,13 +130,16 @@ def flex_search_joint(
                     t.keep(torch.sort(mine - offset).values, opt)
                     offset += size
             refine = s.grasp_refine_iters if it >= s.grasp_refine_from_iter else 0
+            # two hands: every body vertex at the end (.problem, two_hand_full_body_iters)
+            full_body = it >= s.iters - s.two_hand_full_body_iters
             opt.zero_grad(set_to_none=True)
             sums = {k: 0.0 for k in LOSS_TERMS}
             count = 0
             for t in tracks:
                 if not len(t.last):
                     continue
-                ev = t.problem.evaluate(t.candidates(), refine_iters=refine)
+                full = full_body and t.problem.two_handed
+                ev = t.problem.evaluate(t.candidates(), refine_iters=refine, full=full)
                 finite = torch.isfinite(ev.total)
                 ev.total[finite].sum().backward()
                 t.last = finite_or_inf(ev.total.detach())
