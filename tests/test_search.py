@@ -525,7 +525,7 @@ def test_the_grasp_obstacle_term_turns_two_grasps_out_of_the_walls(models, demo_
         moved.alpha = (cand.alpha - step * grad / grad.norm(dim=1, keepdim=True)).detach()
         with torch.no_grad():
             lowered.append(float(problem.evaluate(moved).terms["grasp_obstacle"].sum()))
-    assert min(lowered) < float(value.sum())
+    assert min(lowered) < float(value.detach().sum())
     # the search's last iterations read every vertex (two_hand_full_body_iters): the full
     # evaluation is differentiable too, and reads the grasps' every hand vertex
     cand.alpha.grad = None
