@@ -482,28 +482,37 @@ def test_each_posture_term_pulls_the_pose_towards_less_of_it(models, demo_scene,
     assert any(lowered)
 
 
+def _box40_in_a_compartment(inner_width: float, depth: float, height: float):
+    """A 40 cm box centred 22 cm deep on the floor of an open-fronted compartment at 0.8 m
+    (floor, back and two sides of 2 cm boards; ``inner_width`` wide inside): (box, boards)."""
+    from flexgrasp.benchmark.large import large_objects
+
+    w, t = inner_width + 0.04, 0.02
+    parts = []
+    for size, at in (
+        ((w, depth, t), (0, depth / 2, 0.8 - t / 2)),
+        ((w, t, height), (0, depth + t / 2, 0.8 + height / 2)),
+        ((t, depth, height), (-(w - t) / 2, depth / 2, 0.8 + height / 2)),
+        ((t, depth, height), ((w - t) / 2, depth / 2, 0.8 + height / 2)),
+    ):
+        b = trimesh.creation.box(size)
+        b.apply_translation(at)
+        parts.append(b)
+    box = large_objects()["box40"]
+    box.apply_translation([0.0, 0.22 - box.bounds[:, 1].mean(), 0.8])
+    return box, parts
+
+
 def test_the_grasp_obstacle_term_turns_two_grasps_out_of_the_walls(models, demo_scene):
     """Two-handed problems keep the decoded grasps themselves out of the obstacles: the
     term's gradient turns the approach (and the left grasp's own turn) to less of it; one
     hand (the paper's FLEX) has no such term."""
-    from flexgrasp.benchmark.large import large_objects
     from flexgrasp.scene import Scene
     from flexgrasp.search.problem import GraspProblem
     from flexgrasp.search.start import candidates_from, initial_state, seeded_mapping_net
 
     assert GraspProblem(demo_scene, models, small()).weights["grasp_obstacle"] == 0
-    box = large_objects()["box40"]
-    parts = []
-    for size, at in (  # a 50 cm wide shelf compartment at 0.8 m: 5 cm beside the box
-        ((0.54, 0.45, 0.02), (0, 0.225, 0.79)),
-        ((0.54, 0.02, 0.5), (0, 0.46, 1.05)),
-        ((0.02, 0.45, 0.5), (-0.26, 0.225, 1.05)),
-        ((0.02, 0.45, 0.5), (0.26, 0.225, 1.05)),
-    ):
-        b = trimesh.creation.box(size)
-        b.apply_translation(at)
-        parts.append(b)
-    box.apply_translation([0.0, 0.22 - box.bounds[:, 1].mean(), 0.8])
+    box, parts = _box40_in_a_compartment(0.50, 0.45, 0.5)  # 5 cm beside the box
     scene = Scene(box, parts, name="shelf", hand="both")
     problem = GraspProblem(scene, models, small("search.hand=both"))
     assert problem.weights["grasp_obstacle"] > 0
@@ -722,21 +731,9 @@ def test_a_two_handed_grasp_keeps_both_palms_on_a_40cm_box(models):
 def test_two_hands_are_refused_for_a_box_wedged_between_walls(models):
     """A 40 cm box in a 44 cm wide compartment: no room for a hand beside either side, so the
     two-handed search says so before searching."""
-    from flexgrasp.benchmark.large import large_objects
     from flexgrasp.scene import Scene
 
-    box = large_objects()["box40"]
-    parts = []
-    for size, at in (  # floor, back and two sides (2 cm boards) of a shelf at 0.8 m
-        ((0.48, 0.4, 0.02), (0, 0.2, 0.79)),
-        ((0.48, 0.02, 0.4), (0, 0.41, 1.0)),
-        ((0.02, 0.4, 0.4), (-0.23, 0.2, 1.0)),
-        ((0.02, 0.4, 0.4), (0.23, 0.2, 1.0)),
-    ):
-        b = trimesh.creation.box(size)
-        b.apply_translation(at)
-        parts.append(b)
-    box.apply_translation([0.0, 0.22 - box.bounds[:, 1].mean(), 0.8])
+    box, parts = _box40_in_a_compartment(0.44, 0.4, 0.4)
     result = grasp(Scene(box, parts, name="wedged", hand="both"), small(), models=models)
     assert not result.feasible and "no room for two hands" in result.reason, result.reason
 
