@@ -88,9 +88,7 @@ def _hand_room(receptacle: Receptacle, state: int, vertices: np.ndarray) -> floa
     """The smaller free room (m) beside the placed object's left and right sides (vertices
     (V, 3) of an object meshed finely enough to stand for its surface: the large set's edges
     are 2 cm long)."""
-    from flexgrasp.geometry.sdf import ExactSDF
-
-    sdf = receptacle.furniture_sdf or ExactSDF([receptacle.mesh(state)], margin_m=0.0)
+    sdf = receptacle.furniture_sdf or receptacle.state_sdf(state)
 
     def sd(points: np.ndarray) -> np.ndarray:
         return sdf.query(points)[0]

@@ -83,6 +83,17 @@ class Receptacle:
             self._sdf = ExactSDF([self.furniture], margin_m=0.0)
         return self._sdf
 
+    def state_sdf(self, state: int):
+        """The exact signed distance to the furniture in ``state``, built once per state (the
+        placements' attempts all query it)."""
+        from flexgrasp.geometry.sdf import ExactSDF
+
+        if getattr(self, "_state_sdfs", None) is None:
+            self._state_sdfs = {}
+        if state not in self._state_sdfs:
+            self._state_sdfs[state] = ExactSDF([self.mesh(state)], margin_m=0.0)
+        return self._state_sdfs[state]
+
 
 def support_slabs(supports: list[Support], margin_m: float = 0.02) -> list[Box]:
     """2 cm thick boxes whose tops are the supports (``margin_m`` larger on every side): what
