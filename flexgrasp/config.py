@@ -175,6 +175,9 @@ class GeometryConfig:
     # free pockets the obstacles enclose (a closed cabinet of thin panels) count as solid in
     # the optimizer's grid (SDFGrid.fill_enclosed); the metrics keep the meshes as they are
     fill_enclosed: bool = True
+    # obstacles standing on the floor are solid down into it in the optimizer's grid: their
+    # bottom face is no way out for a foot stepped into a base (SDFGrid.solid_floor)
+    solid_floor: bool = True
 
 
 SEARCH_METHODS = tuple(m.value for m in SearchMethod)
@@ -284,6 +287,11 @@ class SearchConfig:
     init_transl_radius_m: float = 0.5
     init_min_distance_m: float = 0.25
     init_yaw_spread_rad: float = 1.5707963
+    # two-handed searches start where the object is in clear reach (a free straight line from
+    # it at its height) and face it within this spread: both arms go in at its sides. In a
+    # fridge 7 % of the one-hand starts were clear and faced the object within 30 degrees
+    two_hand_clear_reach: bool = True
+    two_hand_yaw_spread_rad: float = 0.7853982
     init_head_gain: float = 0.02  # initial size of the MLP's translation and yaw outputs
     ranking_draws: int = 8000  # ranking: random candidates drawn and ranked
     cmaes_population: int = 32  # cmaes: one run per kept sample, this many per generation
@@ -441,6 +449,7 @@ BOUNDS: dict[str, Bounds] = {
     "search.init_transl_radius_m": Bounds(0, 5, open_low=True),
     "search.init_min_distance_m": Bounds(0, 5),
     "search.init_yaw_spread_rad": Bounds(0, 6.2832),
+    "search.two_hand_yaw_spread_rad": Bounds(0, 6.2832),
     "search.init_head_gain": Bounds(0, 10),
     "search.ranking_draws": Bounds(1, 1e7),
     "search.cmaes_population": Bounds(2, 1e4),  # CMA-ES needs two to estimate a spread

@@ -255,3 +255,29 @@ def test_enclosed_pockets_become_solid_and_open_shelves_stay_free():
     kept = SDFGrid.from_exact(ExactSDF(_cabinet(True), margin_m=0.005), voxel_m=0.01)
     assert kept.fill_enclosed(keep_points=np.array([[0.1, 0.0, 0.5]])) == 0.0
     assert kept(probe)[0] > 0.2
+
+
+def test_a_base_on_the_floor_pushes_a_foot_out_of_its_front_or_top_not_into_the_floor():
+    """Inside a 10 cm base standing on the floor, the exact field points down to its bottom
+    face (the floor contact undoes that); with the floor solid it points to the front near
+    the front and up elsewhere, and nothing outside changes. A floor slab is the floor."""
+    base = trimesh.creation.box((0.7, 0.7, 0.10))
+    base.apply_translation([0.0, 0.35, 0.05])  # its front at y = 0
+    floor = trimesh.creation.box((3.0, 3.0, 0.02))
+    floor.apply_translation([0.0, 0.0, -0.01])
+    probe = torch.tensor([[0.004, 0.156, 0.024], [0.004, 0.026, 0.034], [0.004, -0.2, 0.05]])
+    for meshes in ([base], [base, floor]):
+        grid = SDFGrid.from_exact(ExactSDF(meshes, margin_m=MARGIN), voxel_m=0.01)
+        before = grid.values.clone()
+        probe_before = grid.value_and_grad(probe)
+        assert probe_before[1][0, 2] < -0.9  # down, to the bottom face
+        assert grid.solid_floor() > 0
+        assert torch.equal(grid.values[before >= 0], before[before >= 0])
+        value, grad = grid.value_and_grad(probe)
+        assert grad[0, 2] > 0.9 and value[0] < probe_before[0][0] - 0.03  # up: the top face
+        assert grad[1, 1] < -0.9  # 2.6 cm behind the front: out of the front
+        assert value[2] == pytest.approx(float(probe_before[0][2]))  # outside: unchanged
+    # a hanging cabinet does not stand on the floor: nothing to change
+    wall = trimesh.creation.box((0.6, 0.4, 0.6))
+    wall.apply_translation([0.0, 0.2, 1.6])
+    assert SDFGrid.from_exact(ExactSDF([wall], margin_m=MARGIN), voxel_m=0.01).solid_floor() == 0

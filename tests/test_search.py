@@ -2,6 +2,7 @@
 ablations, bad input and interruption."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -501,6 +502,31 @@ def _box40_in_a_compartment(inner_width: float, depth: float, height: float):
     box = large_objects()["box40"]
     box.apply_translation([0.0, 0.22 - box.bounds[:, 1].mean(), 0.8])
     return box, parts
+
+
+def test_two_handed_searches_start_where_the_object_is_in_clear_reach(models):
+    """Two hands start in front of an open compartment (a free straight line to the object
+    at its height), facing it within the narrower spread; not behind its back board nor
+    beside its side walls, where one hand's starts also go."""
+    from flexgrasp.scene import Scene
+    from flexgrasp.search.problem import GraspProblem
+    from flexgrasp.search.start import clear_reach, initial_state
+
+    box, parts = _box40_in_a_compartment(0.60, 0.45, 0.5)
+    scene = Scene(box, parts, name="shelf", hand="both")
+    problem = GraspProblem(scene, models, small("search.hand=both"))
+    x = float(problem.object_center[0])
+    where = torch.tensor([[x, -0.5], [x, 0.9], [x + 0.7, 0.22], [x - 0.7, 0.22]])
+    assert clear_reach(problem, where).tolist() == [True, False, False, False]
+    init = initial_state(problem, 64, torch.Generator().manual_seed(0))
+    assert clear_reach(problem, init.transl_xy).all()
+    to_object = problem.object_center[:2] - init.transl_xy
+    facing = torch.stack([torch.sin(init.yaw), -torch.cos(init.yaw)], 1)
+    cos = (torch.nn.functional.normalize(to_object, dim=1) * facing).sum(1)
+    assert (cos >= math.cos(problem.cfg.search.two_hand_yaw_spread_rad) - 1e-5).all()
+    one = GraspProblem(Scene(box, parts, name="shelf"), models, small())
+    one_hand = initial_state(one, 64, torch.Generator().manual_seed(0))
+    assert not clear_reach(one, one_hand.transl_xy).all()
 
 
 def test_the_grasp_obstacle_term_turns_two_grasps_out_of_the_walls(models, demo_scene):

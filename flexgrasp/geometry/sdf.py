@@ -292,6 +292,72 @@ class SDFGrid(torch.nn.Module):
         ).to(vals)
         return float(pocket.sum() * self.voxel**3)
 
+    def solid_floor(
+        self,
+        floor_z: float = 0.0,
+        max_height_m: float = 0.6,
+        max_box_voxels: int = 2_000_000,
+    ) -> int:
+        """Deepen the field inside obstacles standing on the floor, as if the floor under
+        them were part of them; returns how many voxels changed.
+
+        Inside a fridge's base or a cabinet's plinth the exact depth is the distance to the
+        nearest face, and within a few centimetres of the floor that is the bottom face: the
+        gradient points down, the floor contact (the lowest vertex on the floor) lifts the
+        body straight back, and a foot stepped into the base stays there (the worst kept
+        two-handed humans had 800-1,000 foot vertices 3-5 cm deep in a fridge's 10 cm base).
+        The floor is solid, so the bottom face is no way out: inside voxels up to
+        ``max_height_m`` above the floor get the depth to the free space with the floor
+        closed (a distance transform over each solid part that touches the floor), wherever
+        that is deeper than their own value by more than a voxel; the field there then
+        points to the base's front or sides. Values outside the obstacles are untouched.
+        A part whose box exceeds ``max_box_voxels`` (a room's joined walls) is left as it
+        is: thin walls, whose sides are nearer than the floor but for their lowest
+        centimetres. A floor mesh among the obstacles (within the margin of ``floor_z``)
+        counts as the floor."""
+        vals = self.values[0, 0]
+        voxel = self.voxel
+        margin = self.exact.margin_m if self.exact is not None else 0.0
+        z = self.origin[2].item() + voxel * np.arange(vals.shape[0])
+        below = z <= floor_z + margin
+        top = int(np.searchsorted(z, floor_z + max_height_m, side="right"))
+        if not below.any() or below[:top].all():
+            return 0
+        first = int(np.argmax(~below))  # the lowest layer above the floor
+        band = (vals[:top] < 0).cpu().numpy()  # the solid of the low band
+        low = band.copy()
+        low[below[:top]] = False
+        labels, _ = label(low)  # 6-connected solid parts
+        standing = np.unique(labels[first])
+        changed = 0
+        for part in standing[standing > 0]:
+            where = np.nonzero(labels == part)
+            lo = np.maximum(np.min(where, axis=1) - 2, 0)
+            hi = np.minimum(np.max(where, axis=1) + 3, low.shape)
+            if np.prod(hi - lo) > max_box_voxels:
+                continue
+            box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+            solid = band[box].copy()
+            solid[below[:top][box[0]]] = True
+            depth = distance_transform_edt(solid) * voxel
+            # sure only where every voxel beyond the box (above it, beside it) is further
+            # away than the free voxel found inside it; below the box is floor, solid
+            k = np.meshgrid(*[np.arange(a, b) for a, b in zip(lo, hi, strict=True)], indexing="ij")
+            room = np.full(k[0].shape, np.inf)
+            for axis, (ka, a, b, n) in enumerate(zip(k, lo, hi, vals.shape, strict=True)):
+                if b < n:
+                    room = np.minimum(room, b - ka)
+                if a > 0 and axis > 0:
+                    room = np.minimum(room, ka - a + 1)
+            sub = vals[:top][box]  # a view: written in place
+            deeper = -(depth - 0.5 * voxel)
+            change = (labels[box] == part) & (depth <= room * voxel)
+            change &= deeper < sub.cpu().numpy() - voxel
+            if change.any():
+                sub[torch.from_numpy(change)] = torch.from_numpy(deeper[change]).to(vals)
+                changed += int(change.sum())
+        return changed
+
     @classmethod
     def from_points(
         cls,

@@ -299,6 +299,8 @@ class GraspProblem:
                     self.enclosed_m3 = self.obstacle_grid.fill_enclosed(
                         keep_points=scene.object_center[None]
                     )
+                if g.solid_floor:
+                    self.obstacle_grid.solid_floor()
         self._vertex_subsets(s.hand_match_vertices, s.wrist_weight)
 
     def _vertex_subsets(self, hand_count: int, wrist_weight: float) -> None:

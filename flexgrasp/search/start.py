@@ -108,7 +108,9 @@ class InitialState:
 
 def initial_state(problem: GraspProblem, count: int, generator: torch.Generator) -> InitialState:
     """Pelvis positions at U(min, min + radius) from the object, preferring floor where a
-    standing body's column (0.12 m radius, up to 1.5 m) is clear of obstacles."""
+    standing body's column (0.12 m radius, up to 1.5 m) is clear of obstacles; for two hands,
+    also where the object is in clear reach (:func:`clear_reach`), facing it within the
+    narrower ``search.two_hand_yaw_spread_rad``."""
     s = problem.cfg.search
     center = problem.object_center
     pool = 4 * count
@@ -123,14 +125,44 @@ def initial_state(problem: GraspProblem, count: int, generator: torch.Generator)
     with torch.no_grad():
         clearance = problem.obstacle_sd(column.to(problem.device)).amin(1).cpu()
     free = clearance > 0.12
+    spread_rad = s.init_yaw_spread_rad
+    if problem.two_handed and s.two_hand_clear_reach:
+        reach = clear_reach(problem, xy)
+        if bool((free & reach).any()):  # else (the object shut in) the free floor as before
+            # free and in reach first; the rest ranked below them by clearance
+            clearance = clearance + 10.0 * reach
+            free = free & reach
+        spread_rad = s.two_hand_yaw_spread_rad
     # free positions first (in draw order), then the clearest of the rest
     rest = torch.argsort(-clearance.masked_fill(free, -1e9))[: pool - int(free.sum())]
     order = torch.cat([torch.nonzero(free).squeeze(1), rest])
     xy = xy[order[:count]]
     d = center[:2] - xy
     facing = torch.atan2(d[:, 0], -d[:, 1])  # the body faces -y at yaw 0
-    spread = s.init_yaw_spread_rad * (2 * torch.rand(count, generator=generator) - 1)
+    spread = spread_rad * (2 * torch.rand(count, generator=generator) - 1)
     return InitialState(xy.to(problem.device), (facing + spread).to(problem.device))
+
+
+#: how far (m) from the object's centre the reach line starts: its own extent (and the
+#: support right under it) is not in the way of the arms
+_REACH_FROM_M = 0.25
+
+
+def clear_reach(problem: GraspProblem, xy: torch.Tensor, samples: int = 24) -> torch.Tensor:
+    """Whether the object is in clear reach from pelvis positions ``xy`` (P, 2) m: the
+    straight line at the object's height from ``_REACH_FROM_M`` off its centre to above the
+    position is outside the (thickened) obstacles. -> (P,) bool. A body there can put both
+    arms in along that line, as people reach into a fridge or a cupboard from its front;
+    one beside the furniture has a wall between its arms and the object."""
+    center = problem.object_center
+    start = torch.nn.functional.normalize(xy - center[:2], dim=1)  # (P, 2) toward the body
+    dist = (xy - center[:2]).norm(dim=1, keepdim=True)
+    t = torch.linspace(0.0, 1.0, samples)[None, :]  # (1, S)
+    along = _REACH_FROM_M + t * (dist - _REACH_FROM_M).clamp(min=0.0)  # (P, S) m
+    line = center[None, None, :2] + along[..., None] * start[:, None]
+    points = torch.cat([line, center[2].expand(*line.shape[:2], 1)], -1)
+    with torch.no_grad():
+        return problem.obstacle_sd(points.to(problem.device)).amin(1).cpu() > 0.0
 
 
 def candidates_from(out: dict[str, torch.Tensor], init: InitialState) -> Candidates:
@@ -152,6 +184,7 @@ __all__ = [
     "InitialState",
     "MappingNet",
     "candidates_from",
+    "clear_reach",
     "initial_state",
     "mapping_heads",
     "seeded_mapping_net",
