@@ -155,11 +155,11 @@ def clear_reach(problem: GraspProblem, xy: torch.Tensor, samples: int = 24) -> t
     arms in along that line, as people reach into a fridge or a cupboard from its front;
     one beside the furniture has a wall between its arms and the object."""
     center = problem.object_center
-    start = torch.nn.functional.normalize(xy - center[:2], dim=1)  # (P, 2) toward the body
+    toward = torch.nn.functional.normalize(xy - center[:2], dim=1)  # (P, 2) to the body
     dist = (xy - center[:2]).norm(dim=1, keepdim=True)
     t = torch.linspace(0.0, 1.0, samples)[None, :]  # (1, S)
     along = _REACH_FROM_M + t * (dist - _REACH_FROM_M).clamp(min=0.0)  # (P, S) m
-    line = center[None, None, :2] + along[..., None] * start[:, None]
+    line = center[None, None, :2] + along[..., None] * toward[:, None]
     points = torch.cat([line, center[2].expand(*line.shape[:2], 1)], -1)
     with torch.no_grad():
         return problem.obstacle_sd(points.to(problem.device)).amin(1).cpu() > 0.0
