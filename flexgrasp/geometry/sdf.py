@@ -26,7 +26,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 import trimesh
-from scipy.ndimage import distance_transform_edt, label
+from scipy.ndimage import distance_transform_edt, find_objects, label
 from scipy.spatial import cKDTree
 
 from flexgrasp.geometry.warp_kernels import MeshBVH, mesh_bvh, trilinear_value_grad
@@ -328,12 +328,13 @@ class SDFGrid(torch.nn.Module):
         low = band.copy()
         low[below[:top]] = False
         labels, _ = label(low)  # 6-connected solid parts
+        boxes = find_objects(labels)
         standing = np.unique(labels[first])
         changed = 0
         for part in standing[standing > 0]:
-            where = np.nonzero(labels == part)
-            lo = np.maximum(np.min(where, axis=1) - 2, 0)
-            hi = np.minimum(np.max(where, axis=1) + 3, low.shape)
+            found = boxes[part - 1]
+            lo = np.maximum([b.start - 2 for b in found], 0)
+            hi = np.minimum([b.stop + 2 for b in found], low.shape)
             if np.prod(hi - lo) > max_box_voxels:
                 continue
             box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
@@ -342,8 +343,8 @@ class SDFGrid(torch.nn.Module):
             depth = distance_transform_edt(solid) * voxel
             # sure only where every voxel beyond the box (above it, beside it) is further
             # away than the free voxel found inside it; below the box is floor, solid
-            k = np.meshgrid(*[np.arange(a, b) for a, b in zip(lo, hi, strict=True)], indexing="ij")
-            room = np.full(k[0].shape, np.inf)
+            k = np.ix_(*[np.arange(a, b) for a, b in zip(lo, hi, strict=True)])
+            room = np.full(solid.shape, np.inf)
             for axis, (ka, a, b, n) in enumerate(zip(k, lo, hi, vals.shape, strict=True)):
                 if b < n:
                     room = np.minimum(room, b - ka)
