@@ -266,6 +266,15 @@ class SearchConfig:
     # 30 steps (until session 15) left the worst hands 30-60 mm from their grasps in deep
     # compartments; 90 took a fridge bottom's 16 from 28 to 21 mm mean, for 0.5 s more
     reach_steps: int = 90
+    # two-handed searches: the reach steps of both arms (0: none). The searched bodies' hands
+    # ended 30-90 mm from one of their two grasps in compartments (the other on its grasp),
+    # more than 90 steps of ~0.5 mm close; 250 took the six worst enclosed instances of the
+    # large set from 62.5 to 90 % of humans with both hands within 10 mm, for ~3 s more
+    two_hand_reach_steps: int = 250
+    # two-handed searches: the reach steps turn the neck and head out of the obstacles too
+    # (the arms' joints alone otherwise). A head 1 cm into the board above a low compartment
+    # was most of what was left inside the furniture there
+    two_hand_reach_head: bool = True
     reach_lr: float = 0.001  # radians per step (Adam): the hand moves ~0.5 mm a step
     contact_steps: int = 30
     contact_lr: float = 0.02  # radians per step (Adam)
@@ -283,6 +292,11 @@ class SearchConfig:
     # this many iterations (0: never): a head or a foot grazing a board in a compartment was
     # a patch of a few hundred vertices that fell between the subset's (61 on the head)
     two_hand_full_body_iters: int = 100
+    # two-handed searches carry this many times search.keep past the last pruning, to the
+    # end, and keep the best search.keep of them there (1: the paper's schedule). In a
+    # compartment a candidate's head or foot often leaves the boards only in the full-body
+    # iterations, after the paper's last pruning has chosen the 16
+    two_hand_final_pool: int = 2
     # start: pelvis at U(min, min + radius) from the object, on free floor, facing it +- spread
     init_transl_radius_m: float = 0.5
     init_min_distance_m: float = 0.25
@@ -446,6 +460,8 @@ BOUNDS: dict[str, Bounds] = {
     "search.grasp_refine_iters": Bounds(0, 20),
     "search.grasp_refine_from_iter": _ITER,
     "search.two_hand_full_body_iters": _ITER,
+    "search.two_hand_final_pool": Bounds(1, 16),
+    "search.two_hand_reach_steps": Bounds(0, 1e4),
     "search.init_transl_radius_m": Bounds(0, 5, open_low=True),
     "search.init_min_distance_m": Bounds(0, 5),
     "search.init_yaw_spread_rad": Bounds(0, 6.2832),

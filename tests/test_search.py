@@ -725,8 +725,13 @@ def test_a_two_handed_grasp_keeps_both_palms_on_a_40cm_box(models):
         "search.grasp_refine_from_iter=140",
         "search.lr_drop_iter=100",
     )
-    result = grasp(scene, cfg, models=models)
+    rows = []
+    result = grasp(scene, cfg, models=models, progress=rows.append)
     assert result.info["hand"] == "both" and all(m["hand"] == "both" for m in result.sample_metrics)
+    # the pruning stops at twice keep (two_hand_final_pool): 96 -> 48 -> 24 -> 8, then the
+    # best 4 after the last iteration
+    assert [rows[i]["survivors"] for i in (39, 69, 99, 159)] == [96, 48, 24, 8]
+    assert len(result) == 4
     best = result.sample_metrics[0]
     assert best["hand_match_mm"] < 20 and best["left_hand_match_mm"] < 20
     assert not best["free_arm_raised"] and not best["free_arm_out"]  # no arm is free

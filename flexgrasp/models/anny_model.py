@@ -390,6 +390,7 @@ class AnnyBody(BodyModel):
         self.right_arm_joint_names = [
             n for n in self.body_joint_names if n.endswith(".R") and n.startswith(arm)
         ]
+        self.neck_joint_names = ["neck01", "neck02", "neck03", "head"]
         self.joint_names = self.layer.bone_labels
         self.register_buffer(
             "_body_idx", self.layer.bone_index(self.body_joint_names), persistent=False

@@ -198,11 +198,19 @@ class BodyModel(MeshModel):
     #: names of the ``body_pose`` joints from the right collarbone to the right wrist (what
     #: moves the right hand and nothing below the chest)
     right_arm_joint_names: list[str]
+    #: names of the ``body_pose`` joints from the neck's base to the head (what turns the head
+    #: and nothing else)
+    neck_joint_names: list[str]
 
     @property
     def right_arm_joints(self) -> list[int]:
         """Indices into ``body_pose``'s second axis of :attr:`right_arm_joint_names`."""
         return [self.body_joint_names.index(n) for n in self.right_arm_joint_names]
+
+    @property
+    def neck_joints(self) -> list[int]:
+        """Indices into ``body_pose``'s second axis of :attr:`neck_joint_names`."""
+        return [self.body_joint_names.index(n) for n in self.neck_joint_names]
 
     @property
     def num_body_joints(self) -> int:

@@ -207,6 +207,7 @@ class SmplxBody(BodyModel):
             "right_elbow",
             "right_wrist",
         ]
+        self.neck_joint_names = ["neck", "head"]
         b = (
             torch.zeros(1, 10)
             if betas is None

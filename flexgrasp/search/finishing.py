@@ -14,6 +14,10 @@ the postures the priors chose as they were.
    decoded pose's right-arm joints (collarbone to wrist: ``BodyModel.right_arm_joints``) that
    lower the paper's hand-matching and obstacle terms (the search's weights and vertex
    subsets), within the joint limits. The pose-ground prior keeps reading the decoded pose.
+   Two hands: both arms, ``search.two_hand_reach_steps`` steps (their gaps were larger: one
+   of the two hands often ended 30-90 mm short in a compartment), and with
+   ``search.two_hand_reach_head`` the neck and head too, kept out of the obstacles on 1,024
+   head vertices (a head grazing the board above a low compartment).
 2. **Contact** (``search.contact_steps``, ablation ``no_contact``): Adam steps on the finger
    joints of the body's hand, at the wrist the reach left: hand vertices that start within
    ``search.contact_band_m`` of the object are drawn to ``search.contact_gap_m`` of its
@@ -81,6 +85,9 @@ def reach_grasp(problem: GraspProblem, c: Candidates, ev: Evaluation) -> torch.T
     offset = torch.zeros(len(pose0), len(arm), 3, device=pose0.device, requires_grad=True)
     opt = torch.optim.Adam([offset], lr=s.reach_lr)
     w = problem.weights
+    # the search's subset first (its hand positions hold), then the head's own vertices
+    n_search, head = len(problem.search_ids), problem.reach_head_ids
+    ids = torch.cat([problem.search_ids, head]) if len(head) else problem.search_ids
     for _ in range(problem.reach_steps):
         pose = pose0.clone()
         pose[:, arm] = pose0[:, arm] + offset
@@ -88,7 +95,7 @@ def reach_grasp(problem: GraspProblem, c: Candidates, ev: Evaluation) -> torch.T
             pose,
             global_orient=ev.global_orient,
             right_hand_pose=fingers,
-            vertex_ids=problem.search_ids,
+            vertex_ids=ids,
             left_hand_pose=left_fingers,
         )
         verts = out.vertices + ev.transl[:, None]  # the floor contact stays where it was
@@ -97,7 +104,10 @@ def reach_grasp(problem: GraspProblem, c: Candidates, ev: Evaluation) -> torch.T
             apart = apart + hand_match_loss(
                 verts[:, problem.pos_hand_left], left_hand, problem.hand_weights
             )
-        inside = obstacle_intersection_loss(problem.obstacle_sd(verts))
+        sd = problem.obstacle_sd(verts)
+        inside = obstacle_intersection_loss(sd[:, :n_search])
+        if len(head):  # its own mean: only the neck and head move these vertices
+            inside = inside + obstacle_intersection_loss(sd[:, n_search:])
         loss = w["hand_match"] * apart + w["obstacle_inter"] * inside
         if body.limits is not None:
             loss = loss + body.limits.penalty(pose)

@@ -4,7 +4,9 @@ Adam optimizes the latents z (lr 1e-3) and the mapping MLP (lr 1e-4, :mod:`.star
 every prior stays frozen. The worst half is dropped at the pruning iterations (500 -> 16 by
 iteration 300); the survivors' latents keep being optimized (their Adam state moves with
 them; the official code's defect, a new latent tensor the optimizer never sees, is not
-reproduced). The learning rates drop by 5 at iteration 300.
+reproduced). The learning rates drop by 5 at iteration 300. Two-handed searches stop pruning at
+``search.two_hand_final_pool`` times ``search.keep`` and keep the best ``search.keep`` after
+the last iteration.
 
 :func:`flex_search_joint` runs one search over several problems at once (``search.hand=auto``:
 the scene and its mirror image, one per hand): each problem has its own latents, mapping MLP
@@ -113,6 +115,8 @@ def flex_search_joint(
         + [{"params": list(t.net.parameters()), "lr": s.lr_mlp} for t in tracks]
     )
     prune = sorted(set(s.prune_iters))
+    # the pruning stops at this many; finish_joint keeps the best search.keep at the end
+    pool = s.keep * (s.two_hand_final_pool if problems[0].two_handed else 1)
     history: list[dict] = []
     interrupted, it = False, 0
     try:
@@ -121,8 +125,8 @@ def flex_search_joint(
                 for group in opt.param_groups:
                     group["lr"] /= s.lr_drop_factor
             total = sum(len(t.last) for t in tracks)
-            if it in prune and total > s.keep:
-                n_keep = max(s.keep, math.ceil(total / 2))
+            if it in prune and total > pool:
+                n_keep = max(pool, math.ceil(total / 2))
                 chosen = torch.argsort(torch.cat([t.last for t in tracks]))[:n_keep]
                 sizes, offset = [len(t.last) for t in tracks], 0
                 for t, size in zip(tracks, sizes, strict=True):

@@ -101,6 +101,9 @@ _POSTURE_OFF = {
     "no_posture": POSTURE_TERMS,
     "paper": POSTURE_TERMS,
 }
+#: head vertices the two-handed reach step reads (``GraspProblem.reach_head_ids``): spread
+#: over anny's 4,682 head vertices, ~1.5 cm apart, finer than the boards' edges they graze
+_REACH_HEAD_VERTICES = 1024
 #: the finishing steps (:mod:`.finishing`) each ablation leaves out
 _FINISH_OFF = {"no_reach": ("reach",), "no_contact": ("contact",), "paper": ("reach", "contact")}
 #: the candidate variables each ablation keeps at their starting values
@@ -250,16 +253,21 @@ class GraspProblem:
         #: candidate variables held at their starting values
         self.frozen = FROZEN_BY_ABLATION.get(s.ablation, ())
         off = _FINISH_OFF.get(s.ablation, ())
-        #: Adam steps of the finishing (:mod:`.finishing`): the right arm onto the grasp, the
-        #: fingers onto the object (0: none)
-        self.reach_steps = 0 if "reach" in off else s.reach_steps
+        #: Adam steps of the finishing (:mod:`.finishing`): the right arm (both arms: their
+        #: own number) onto the grasp, the fingers onto the object (0: none)
+        reach_steps = s.two_hand_reach_steps if self.two_handed else s.reach_steps
+        self.reach_steps = 0 if "reach" in off else reach_steps
         self.contact_steps = 0 if "contact" in off else s.contact_steps
         #: the body-pose joints the reach step moves: the right arm, and with two hands the
-        #: left arm too (the right's mirror partners)
+        #: left arm too (the right's mirror partners) and, with ``two_hand_reach_head``, the
+        #: neck and head
         self.reach_joints = list(self.body.right_arm_joints)
+        self.reach_head = self.two_handed and s.two_hand_reach_head
         if self.two_handed:
             partner = mirror_permutation(list(self.body.body_joint_names))
             self.reach_joints += [int(partner[j]) for j in self.body.right_arm_joints]
+        if self.reach_head:
+            self.reach_joints += list(self.body.neck_joints)
         self.device = torch.device(cfg.models.device)
         obj = scene.object_mesh
         self.object_center = torch.tensor(scene.object_center, dtype=torch.float32)
@@ -302,6 +310,22 @@ class GraspProblem:
                 if g.solid_floor:
                     self.obstacle_grid.solid_floor()
         self._vertex_subsets(s.hand_match_vertices, s.wrist_weight)
+        #: head vertices the reach step keeps out of the obstacles besides the search's subset
+        #: (which has 61 on the head: a head grazing a board was a patch between them)
+        self.reach_head_ids = torch.zeros(0, dtype=torch.long, device=self.device)
+        if self.reach_head:
+            self.reach_head_ids = self._head_vertices(_REACH_HEAD_VERTICES)
+
+    def _head_vertices(self, count: int) -> torch.Tensor:
+        """(count,) body vertex ids spread over the head (farthest points on the rest mesh),
+        none of them in the search's subset."""
+        seg = self.body.skeleton.segment_of_vertex
+        head = np.setdiff1d(np.flatnonzero(seg == SEGMENTS.index("head")), self.search_ids.cpu())
+        with torch.no_grad():
+            zero = torch.zeros(1, self.body.num_body_joints, 3, device=self.device)
+            rest = self.body(zero).vertices[0].cpu().numpy()
+        pick = head[farthest_point_sampling(rest[head], min(count, len(head)))]
+        return torch.as_tensor(pick, device=self.device)
 
     def _vertex_subsets(self, hand_count: int, wrist_weight: float) -> None:
         vs = self.body.vertex_sets
