@@ -759,6 +759,51 @@ def test_a_two_handed_grasp_keeps_both_palms_on_a_40cm_box(models):
     assert result.metrics["both_hands_pct"] >= 0
 
 
+def test_the_two_handed_reach_turns_a_head_out_of_a_board_above_it(models):
+    """A two-handed human whose head is 1 cm into a board above it: the reach steps turn the
+    neck and head out of the board (search.two_hand_reach_head); with the arms alone the head
+    stays where it was."""
+    from flexgrasp.geometry.sdf import ExactSDF
+    from flexgrasp.scene import Scene
+    from flexgrasp.search.finishing import reach_grasp
+    from flexgrasp.search.problem import Finish, GraspProblem
+    from flexgrasp.search.start import candidates_from, initial_state, seeded_mapping_net
+
+    box40 = trimesh.creation.box((0.4, 0.3, 0.3))
+    box40.apply_translation([0.0, 0.0, 0.90])
+    table = trimesh.creation.box((0.8, 0.6, 0.75))
+    table.apply_translation([0.0, 0.0, 0.375])
+    cfg = small("search.hand=both", "search.two_hand_reach_steps=150")
+    bare = GraspProblem(Scene(box40, [table], name="box", hand="both"), models, cfg)
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        z = torch.randn(8, 512, generator=gen)
+        c = candidates_from(seeded_mapping_net(bare)(z), initial_state(bare, 8, gen)).index([0])
+        verts = bare.evaluate(c, full=True).vertices[0].numpy()
+    head = models.body.skeleton.segment_of_vertex == 0  # SEGMENTS[0]: the head
+    top = verts[head][verts[head, 2].argmax()]
+    board = trimesh.creation.box((0.3, 0.3, 0.02))
+    board.apply_translation([top[0], top[1], top[2] - 0.01 + 0.01])
+    scene = Scene(box40, [table, board], name="board", hand="both")
+    board_sd = ExactSDF([board], margin_m=0.0)
+
+    def head_inside(problem: GraspProblem) -> int:
+        with torch.no_grad():
+            ev = problem.evaluate(c, full=True)
+        done = Finish(arm_offset=reach_grasp(problem, c, ev))
+        with torch.no_grad():
+            after = problem.evaluate(c, full=True, finish=done).vertices[0].numpy()
+        return int((board_sd.query(after[head])[0] < 0).sum())
+
+    before = int((board_sd.query(verts[head])[0] < 0).sum())
+    assert before >= 10  # the scalp is sparse: ~15 vertices in its top centimetre
+    with_head = head_inside(GraspProblem(scene, models, cfg))
+    arms_only = cfg.with_overrides(["search.two_hand_reach_head=false"])
+    without = head_inside(GraspProblem(scene, models, arms_only))
+    assert without == before  # the arms do not move the head
+    assert with_head < before / 4
+
+
 def test_two_hands_are_refused_for_a_box_wedged_between_walls(models):
     """A 40 cm box in a 44 cm wide compartment: no room for a hand beside either side, so the
     two-handed search says so before searching."""
