@@ -721,16 +721,16 @@ def test_a_two_handed_grasp_keeps_both_palms_on_a_40cm_box(models):
     cfg = small(
         "search.latents=96",
         "search.iters=160",
-        "search.prune_iters=[40,70,100]",
+        "search.prune_iters=[40,70,100,130]",
         "search.grasp_refine_from_iter=140",
         "search.lr_drop_iter=100",
     )
     rows = []
     result = grasp(scene, cfg, models=models, progress=rows.append)
     assert result.info["hand"] == "both" and all(m["hand"] == "both" for m in result.sample_metrics)
-    # the pruning stops at twice keep (two_hand_final_pool): 96 -> 48 -> 24 -> 8, then the
-    # best 4 after the last iteration
-    assert [rows[i]["survivors"] for i in (39, 69, 99, 159)] == [96, 48, 24, 8]
+    # the pruning stops at twice keep (two_hand_final_pool): 96 -> 48 -> 24 -> 12 -> 8 (one
+    # hand: 6), then the best 4 after the last iteration
+    assert [rows[i]["survivors"] for i in (39, 69, 99, 129, 159)] == [96, 48, 24, 12, 8]
     assert len(result) == 4
     best = result.sample_metrics[0]
     assert best["hand_match_mm"] < 20 and best["left_hand_match_mm"] < 20
