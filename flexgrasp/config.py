@@ -269,7 +269,7 @@ class SearchConfig:
     # two-handed searches: the reach steps of both arms (0: none). The searched bodies' hands
     # ended 30-90 mm from one of their two grasps in compartments (the other on its grasp),
     # more than 90 steps of ~0.5 mm close; 250 took the six worst enclosed instances of the
-    # large set from 62.5 to 90 % of humans with both hands within 10 mm, for ~3 s more
+    # large set from 63.6 to 93.8 % of humans with both hands within 10 mm, for 0.5-5 s more
     two_hand_reach_steps: int = 250
     # two-handed searches: the reach steps turn the neck and head out of the obstacles too
     # (the arms' joints alone otherwise). A head 1 cm into the board above a low compartment
