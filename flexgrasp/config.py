@@ -272,8 +272,8 @@ class SearchConfig:
     # large set from 63.6 to 93.8 % of humans with both hands within 10 mm, for 0.5-5 s more
     two_hand_reach_steps: int = 250
     # two-handed searches: the reach steps turn the neck and head out of the obstacles too
-    # (the arms' joints alone otherwise). A head 1 cm into the board above a low compartment
-    # was most of what was left inside the furniture there
+    # (the arms' joints alone otherwise). A head in the board above a low compartment was
+    # most of what was left inside the furniture there
     two_hand_reach_head: bool = True
     reach_lr: float = 0.001  # radians per step (Adam): the hand moves ~0.5 mm a step
     contact_steps: int = 30

@@ -116,7 +116,7 @@ def flex_search_joint(
     )
     prune = sorted(set(s.prune_iters))
     # the pruning stops at this many; finish_joint keeps the best search.keep at the end
-    pool = s.keep * (s.two_hand_final_pool if problems[0].two_handed else 1)
+    pool = s.keep * problems[0].final_pool
     history: list[dict] = []
     interrupted, it = False, 0
     try:
@@ -134,15 +134,14 @@ def flex_search_joint(
                     t.keep(torch.sort(mine - offset).values, opt)
                     offset += size
             refine = s.grasp_refine_iters if it >= s.grasp_refine_from_iter else 0
-            # two hands: every body vertex at the end (.problem, two_hand_full_body_iters)
-            full_body = it >= s.iters - s.two_hand_full_body_iters
             opt.zero_grad(set_to_none=True)
             sums = {k: 0.0 for k in LOSS_TERMS}
             count = 0
             for t in tracks:
                 if not len(t.last):
                     continue
-                full = full_body and t.problem.two_handed
+                # two hands: every body vertex at the end (GraspProblem.full_body_iters)
+                full = it >= s.iters - t.problem.full_body_iters
                 ev = t.problem.evaluate(t.candidates(), refine_iters=refine, full=full)
                 finite = torch.isfinite(ev.total)
                 ev.total[finite].sum().backward()

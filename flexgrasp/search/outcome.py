@@ -82,11 +82,12 @@ def finish_joint(
         if not len(candidates):
             totals.append(torch.zeros(0))
             continue
-        s = problem.cfg.search
         # two hands: ranked as their last iterations saw them, on every vertex
-        full = problem.two_handed and s.two_hand_full_body_iters > 0
+        full = problem.full_body_iters > 0
         with torch.no_grad():
-            ev = problem.evaluate(candidates, refine_iters=s.grasp_refine_iters, full=full)
+            ev = problem.evaluate(
+                candidates, refine_iters=problem.cfg.search.grasp_refine_iters, full=full
+            )
         totals.append(finite_or_inf(ev.total).cpu())
     chosen = torch.argsort(torch.cat(totals))[:keep]
     outcomes, offset = [], 0

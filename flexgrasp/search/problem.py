@@ -262,12 +262,16 @@ class GraspProblem:
         #: left arm too (the right's mirror partners) and, with ``two_hand_reach_head``, the
         #: neck and head
         self.reach_joints = list(self.body.right_arm_joints)
-        self.reach_head = self.two_handed and s.two_hand_reach_head
+        reach_head = self.two_handed and s.two_hand_reach_head
         if self.two_handed:
             partner = mirror_permutation(list(self.body.body_joint_names))
             self.reach_joints += [int(partner[j]) for j in self.body.right_arm_joints]
-        if self.reach_head:
+        if reach_head:
             self.reach_joints += list(self.body.neck_joints)
+        #: the search's last iterations that read every body vertex (two hands only)
+        self.full_body_iters = s.two_hand_full_body_iters if self.two_handed else 0
+        #: the pruning stops at this many times ``search.keep`` (two hands only)
+        self.final_pool = s.two_hand_final_pool if self.two_handed else 1
         self.device = torch.device(cfg.models.device)
         obj = scene.object_mesh
         self.object_center = torch.tensor(scene.object_center, dtype=torch.float32)
@@ -309,25 +313,9 @@ class GraspProblem:
                     )
                 if g.solid_floor:
                     self.obstacle_grid.solid_floor()
-        self._vertex_subsets(s.hand_match_vertices, s.wrist_weight)
-        #: head vertices the reach step keeps out of the obstacles besides the search's subset
-        #: (which has 61 on the head: a head grazing a board was a patch between them)
-        self.reach_head_ids = torch.zeros(0, dtype=torch.long, device=self.device)
-        if self.reach_head:
-            self.reach_head_ids = self._head_vertices(_REACH_HEAD_VERTICES)
+        self._vertex_subsets(s.hand_match_vertices, s.wrist_weight, reach_head)
 
-    def _head_vertices(self, count: int) -> torch.Tensor:
-        """(count,) body vertex ids spread over the head (farthest points on the rest mesh),
-        none of them in the search's subset."""
-        seg = self.body.skeleton.segment_of_vertex
-        head = np.setdiff1d(np.flatnonzero(seg == SEGMENTS.index("head")), self.search_ids.cpu())
-        with torch.no_grad():
-            zero = torch.zeros(1, self.body.num_body_joints, 3, device=self.device)
-            rest = self.body(zero).vertices[0].cpu().numpy()
-        pick = head[farthest_point_sampling(rest[head], min(count, len(head)))]
-        return torch.as_tensor(pick, device=self.device)
-
-    def _vertex_subsets(self, hand_count: int, wrist_weight: float) -> None:
+    def _vertex_subsets(self, hand_count: int, wrist_weight: float, reach_head: bool) -> None:
         vs = self.body.vertex_sets
         with torch.no_grad():
             zero = torch.zeros(1, self.body.num_body_joints, 3, device=self.device)
@@ -373,6 +361,13 @@ class GraspProblem:
             )
         )
         self.search_ids = torch.as_tensor(ids, device=self.device)
+        #: head vertices the reach step keeps out of the obstacles besides the search's subset
+        #: (which has 61 on the head: a head grazing a board was a patch between them)
+        head = []
+        if reach_head:
+            head = np.setdiff1d(np.flatnonzero(sk.segment_of_vertex == SEGMENTS.index("head")), ids)
+            head = head[farthest_point_sampling(rest[head], min(_REACH_HEAD_VERTICES, len(head)))]
+        self.reach_head_ids = torch.as_tensor(head, device=self.device, dtype=torch.long)
         where = {int(v): i for i, v in enumerate(ids)}
         self.pos_coarse = torch.as_tensor([where[int(v)] for v in coarse], device=self.device)
         self.pos_hand = torch.as_tensor(
