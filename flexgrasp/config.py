@@ -221,6 +221,12 @@ class SearchConfig:
     # room, so a grasp inside a wall was common; the body's hand could then match it or keep
     # out of the wall, not both (0: off)
     w_grasp_obstacle: float = 1000.0
+    # two-handed searches only: spheres inside the body (models/inner_spheres.py: 171 on
+    # anny, 1.5-10 cm) kept clear of the obstacles, per metre of an obstacle's reach into a
+    # sphere, mean over spheres. A 2 cm board through a head or a foot has the part's
+    # vertices on both of its faces, whose pushes cancel; a sphere's centre sees it whole
+    # (0: off)
+    w_obstacle_spheres: float = 1000.0
     # posture terms (not in the paper; docs/method.md "Posture terms"): per metre of free wrist
     # above its shoulder's drop, of centre of mass outside the support, of heel lift on tiptoe;
     # per N m of gravity torque
@@ -434,6 +440,7 @@ BOUNDS: dict[str, Bounds] = {
     "search.w_obstacle": _WEIGHT,
     "search.w_gaze": _WEIGHT,
     "search.w_grasp_obstacle": _WEIGHT,
+    "search.w_obstacle_spheres": _WEIGHT,
     "search.w_free_arm": _WEIGHT,
     "search.w_balance": _WEIGHT,
     "search.w_flat_feet": _WEIGHT,

@@ -804,6 +804,62 @@ def test_the_two_handed_reach_turns_a_head_out_of_a_board_above_it(models):
     assert with_head < before / 4
 
 
+def test_the_spheres_take_a_head_off_a_board_through_it(models):
+    """A 2 cm upright board through a two-handed human's head, 2 cm beside its centre, has
+    head vertices on both of its faces: steps on the body's position with the obstacle term
+    alone leave the head in the board; with the sphere term (search.w_obstacle_spheres) the
+    head comes off it, to the side its centre is on."""
+    from flexgrasp.geometry.sdf import ExactSDF
+    from flexgrasp.scene import Scene
+    from flexgrasp.search.problem import Candidates, GraspProblem
+    from flexgrasp.search.start import candidates_from, initial_state, seeded_mapping_net
+
+    box40 = trimesh.creation.box((0.4, 0.3, 0.3))
+    box40.apply_translation([0.0, 0.0, 0.90])
+    table = trimesh.creation.box((0.8, 0.6, 0.75))
+    table.apply_translation([0.0, 0.0, 0.375])
+    cfg = small("search.hand=both")
+    bare = GraspProblem(Scene(box40, [table], name="box", hand="both"), models, cfg)
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        z = torch.randn(8, 512, generator=gen)
+        c = candidates_from(seeded_mapping_net(bare)(z), initial_state(bare, 8, gen)).index([0])
+        verts = bare.evaluate(c, full=True).vertices[0].numpy()
+    head = models.body.skeleton.segment_of_vertex == 0  # SEGMENTS[0]: the head
+    centre = verts[head].mean(0)
+    board = trimesh.creation.box((0.02, 0.4, 0.4))
+    board.apply_translation([centre[0] + 0.02, centre[1], centre[2]])
+    scene = Scene(box40, [table, board], name="board", hand="both")
+    board_sd = ExactSDF([board], margin_m=0.0)
+
+    def head_inside(weight: float) -> tuple[int, float]:
+        problem = GraspProblem(
+            scene, models, cfg.with_overrides([f"search.w_obstacle_spheres={weight}"])
+        )
+        xy = c.transl_xy.clone().requires_grad_(True)
+        opt = torch.optim.Adam([xy], lr=0.003)
+        for _ in range(60):
+            moved = Candidates(**{**c.__dict__, "transl_xy": xy})
+            terms = problem.evaluate(moved).terms
+            loss = 1000 * (terms["obstacle_inter"] + terms["obstacle_spheres"])
+            opt.zero_grad()
+            loss.sum().backward()
+            opt.step()
+        with torch.no_grad():
+            moved = Candidates(**{**c.__dict__, "transl_xy": xy.detach()})
+            after = problem.evaluate(moved, full=True).vertices[0].numpy()
+        inside = int((board_sd.query(after[head])[0] < 0).sum())
+        return inside, float(xy[0, 0].detach() - c.transl_xy[0, 0])
+
+    before = int((board_sd.query(verts[head])[0] < 0).sum())
+    alone, _ = head_inside(0.0)
+    with_spheres, shift = head_inside(1000.0)
+    assert before > 300
+    assert alone > before / 2  # the pushes of the two faces cancel
+    assert with_spheres < before / 10
+    assert shift < -0.05  # away from the board, to the centre's side
+
+
 def test_two_hands_are_refused_for_a_box_wedged_between_walls(models):
     """A 40 cm box in a 44 cm wide compartment: no room for a hand beside either side, so the
     two-handed search says so before searching."""

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from flexgrasp.errors import ConfigError
+from flexgrasp.models.inner_spheres import InnerSpheres, inner_spheres
 from flexgrasp.models.joint_limits import JointLimits
 
 
@@ -237,6 +238,17 @@ class BodyModel(MeshModel):
 
     @abstractmethod
     def _compute_skeleton(self) -> Skeleton: ...
+
+    @property
+    def inner_spheres(self) -> InnerSpheres:
+        """Spheres inside the rest body that follow its vertices
+        (:mod:`flexgrasp.models.inner_spheres`), computed once (~1.5 s) and cached."""
+        return self._cached("_inner_spheres_cache", self._compute_inner_spheres)
+
+    def _compute_inner_spheres(self) -> InnerSpheres:
+        with torch.no_grad():
+            rest = self(torch.zeros(1, self.num_body_joints, 3)).vertices[0].cpu().numpy()
+        return inner_spheres(rest, self.faces, self.skeleton.segment_of_vertex)
 
     @abstractmethod
     def forward(

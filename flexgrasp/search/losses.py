@@ -28,6 +28,14 @@ def obstacle_intersection_loss(sd: torch.Tensor) -> torch.Tensor:
     return torch.relu(-sd).mean(1)
 
 
+def sphere_obstacle_loss(sd: torch.Tensor, radii: torch.Tensor) -> torch.Tensor:
+    """Mean over spheres inside the body of how far (m) an obstacle reaches into them,
+    max(0, r - sd(centre)): sd (B, S) at the centres, radii (S,) -> (B,). Not in the paper:
+    it sees a thin board through a head or a foot, which the vertices' own distances miss
+    (:mod:`flexgrasp.models.inner_spheres`)."""
+    return torch.relu(radii - sd).mean(1)
+
+
 def obstacle_connectivity_loss(
     sd: torch.Tensor, edges: np.ndarray, num_vertices: int | None = None
 ) -> torch.Tensor:

@@ -60,6 +60,7 @@ from flexgrasp.search.losses import (
     hand_match_loss,
     obstacle_connectivity_loss,
     obstacle_intersection_loss,
+    sphere_obstacle_loss,
     stance_loss,
     static_effort_loss,
 )
@@ -78,6 +79,7 @@ LOSS_TERMS = (
     "free_arm_hang",
     "stance",
     "grasp_obstacle",
+    "obstacle_spheres",
 )
 POSTURE_TERMS = (
     "free_arm",
@@ -104,6 +106,11 @@ _POSTURE_OFF = {
 #: head vertices the two-handed reach step reads (``GraspProblem.reach_head_ids``): spread
 #: over anny's 4,682 head vertices, ~1.5 cm apart, finer than the boards' edges they graze
 _REACH_HEAD_VERTICES = 1024
+#: segments without obstacle spheres (``search.w_obstacle_spheres``): the arms reach in past
+#: the boards to the grasps, and their spheres, within 3 mm of the skin, held two-handed
+#: humans' hands 1-4 cm short of their grasps in low compartments; their vertices keep the
+#: obstacle term (a board is seldom through an arm, often through a head or a foot)
+_ARM_SEGMENTS = ("upperarm", "forearm", "hand")
 #: the finishing steps (:mod:`.finishing`) each ablation leaves out
 _FINISH_OFF = {"no_reach": ("reach",), "no_contact": ("contact",), "paper": ("reach", "contact")}
 #: the candidate variables each ablation keeps at their starting values
@@ -242,6 +249,8 @@ class GraspProblem:
             # the grasps' own hands out of the obstacles: two-handed problems only (and off
             # with the obstacle term)
             "grasp_obstacle": s.w_grasp_obstacle if self.two_handed and w_obstacle else 0.0,
+            # boards through the body's spheres (models/inner_spheres.py): two-handed only
+            "obstacle_spheres": s.w_obstacle_spheres if self.two_handed and w_obstacle else 0.0,
         }
         for term in _POSTURE_OFF.get(s.ablation, ()):
             self.weights[term] = 0.0
@@ -355,12 +364,35 @@ class GraspProblem:
         heels = []
         if self.weights["flat_feet"] > 0:  # 8 spread over each heel are as low as all of them
             heels = [h[farthest_point_sampling(rest[h], 8)] for h in (sk.heels["L"], sk.heels["R"])]
+        # the spheres inside the body, centred between two vertices each (only where the
+        # sphere term reads them)
+        pairs, radii = np.zeros((0, 2), dtype=np.int64), np.zeros(0)
+        if self.weights["obstacle_spheres"] > 0:
+            spheres, sk = self.body.inner_spheres, self.body.skeleton
+            arms = [SEGMENTS.index(f"{p}.{s}") for p in _ARM_SEGMENTS for s in "LR"]
+            on_body = ~np.isin(sk.segment_of_vertex[spheres.pairs[:, 0]], arms)
+            pairs, radii = spheres.pairs[on_body], spheres.radii[on_body]
         ids = np.unique(
             np.concatenate(
-                [coarse, self.hand_body_ids, *left, soles, [vs.head_back, vs.head_front], *heels]
+                [
+                    coarse,
+                    self.hand_body_ids,
+                    *left,
+                    soles,
+                    [vs.head_back, vs.head_front],
+                    *heels,
+                    pairs.ravel(),
+                ]
             )
         )
         self.search_ids = torch.as_tensor(ids, device=self.device)
+        #: the spheres' vertex pairs (S, 2): body vertex ids, their positions in the search
+        #: subset, and radii (S,) m
+        self.sphere_pairs_full = torch.as_tensor(pairs, device=self.device)
+        self.sphere_pairs_search = torch.as_tensor(
+            np.searchsorted(ids, pairs), device=self.device, dtype=torch.long
+        )
+        self.sphere_radii = torch.as_tensor(radii, dtype=torch.float32, device=self.device)
         #: head vertices the reach step keeps out of the obstacles besides the search's subset
         #: (which has 61 on the head: a head grazing a board was a patch between them)
         head = []
@@ -436,6 +468,12 @@ class GraspProblem:
         if self.obstacle_grid is None:
             return points.new_ones(points.shape[:-1])
         return self.obstacle_grid(points)
+
+    def sphere_obstacle(self, verts: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
+        """The sphere term (:func:`sphere_obstacle_loss`) of bodies ``verts`` (B, K, 3) whose
+        spheres' vertex pairs are at ``pairs`` (S, 2) of their second axis. -> (B,)"""
+        centres = 0.5 * (verts[:, pairs[:, 0]] + verts[:, pairs[:, 1]])
+        return sphere_obstacle_loss(self.obstacle_sd(centres), self.sphere_radii)
 
     def freeze(self, c: Candidates, start: Candidates) -> Candidates:
         """``c`` with the variables the ablation freezes replaced by their ``start`` values."""
@@ -594,6 +632,10 @@ class GraspProblem:
             coarse = self.pos_coarse
         sd_all = self.obstacle_sd(verts)
         sd_coarse = sd_all[:, coarse]
+        spheres = verts.new_zeros(len(verts))
+        if len(self.sphere_radii):
+            pairs = self.sphere_pairs_full if full else self.sphere_pairs_search
+            spheres = self.sphere_obstacle(verts, pairs)
         joints = out.joints + transl[:, None]
         posture = self._posture_terms(verts, joints, full)
         hand_match = hand_match_loss(body_hand, grasp_hand, weights_h)
@@ -611,6 +653,7 @@ class GraspProblem:
             "gaze": gaze_loss(back, front, self.object_center.to(verts)),
             **posture,
             "grasp_obstacle": grasp_obstacle,
+            "obstacle_spheres": spheres,
         }
         total = sum(self.weights[k] * terms[k] for k in LOSS_TERMS)
         return Evaluation(
