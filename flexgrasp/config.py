@@ -221,11 +221,11 @@ class SearchConfig:
     # room, so a grasp inside a wall was common; the body's hand could then match it or keep
     # out of the wall, not both (0: off)
     w_grasp_obstacle: float = 1000.0
-    # two-handed searches only: spheres inside the body (models/inner_spheres.py: 171 on
-    # anny, 1.5-10 cm) kept clear of the obstacles, per metre of an obstacle's reach into a
-    # sphere, mean over spheres. A 2 cm board through a head or a foot has the part's
-    # vertices on both of its faces, whose pushes cancel; a sphere's centre sees it whole
-    # (0: off)
+    # two-handed searches only: spheres inside the body's head, trunk and legs
+    # (models/inner_spheres.py: 121 on anny, radii 1.5-10 cm; not the arms) kept clear of
+    # the obstacles, per metre of an obstacle's reach into a sphere, mean over spheres. A
+    # 2 cm board through a head or a foot has the part's vertices on both of its faces,
+    # whose pushes cancel; a sphere's centre sees it whole (0: off)
     w_obstacle_spheres: float = 1000.0
     # posture terms (not in the paper; docs/method.md "Posture terms"): per metre of free wrist
     # above its shoulder's drop, of centre of mass outside the support, of heel lift on tiptoe;
