@@ -851,6 +851,10 @@ def test_the_spheres_take_a_head_off_a_board_through_it(models):
         inside = int((board_sd.query(after[head])[0] < 0).sum())
         return inside, float(xy[0, 0].detach() - c.transl_xy[0, 0])
 
+    # one hand keeps the paper's subset and terms; no obstacle term, no spheres
+    assert len(GraspProblem(scene, models, small()).sphere_radii) == 0
+    no_obstacle = cfg.with_overrides(["search.ablation=no_obstacle"])
+    assert GraspProblem(scene, models, no_obstacle).weights["obstacle_spheres"] == 0
     before = int((board_sd.query(verts[head])[0] < 0).sum())
     alone, _ = head_inside(0.0)
     with_spheres, shift = head_inside(1000.0)
