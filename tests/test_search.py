@@ -759,6 +759,27 @@ def test_a_two_handed_grasp_keeps_both_palms_on_a_40cm_box(models):
     assert result.metrics["both_hands_pct"] >= 0
 
 
+def _a_two_handed_human_at_a_table(models, cfg: Config):
+    """A 40 cm box on a table and the first of 8 starting two-handed candidates for it:
+    (box, table, the candidate, its vertices (V, 3), the head's vertex mask (V,))."""
+    from flexgrasp.scene import Scene
+    from flexgrasp.search.problem import GraspProblem
+    from flexgrasp.search.start import candidates_from, initial_state, seeded_mapping_net
+
+    box40 = trimesh.creation.box((0.4, 0.3, 0.3))
+    box40.apply_translation([0.0, 0.0, 0.90])
+    table = trimesh.creation.box((0.8, 0.6, 0.75))
+    table.apply_translation([0.0, 0.0, 0.375])
+    bare = GraspProblem(Scene(box40, [table], name="box", hand="both"), models, cfg)
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        z = torch.randn(8, 512, generator=gen)
+        c = candidates_from(seeded_mapping_net(bare)(z), initial_state(bare, 8, gen)).index([0])
+        verts = bare.evaluate(c, full=True).vertices[0].numpy()
+    head = models.body.skeleton.segment_of_vertex == 0  # SEGMENTS[0]: the head
+    return box40, table, c, verts, head
+
+
 def test_the_two_handed_reach_turns_a_head_out_of_a_board_above_it(models):
     """A two-handed human whose head is 1 cm into a board above it: the reach steps turn the
     neck and head out of the board (search.two_hand_reach_head); with the arms alone the head
@@ -767,20 +788,9 @@ def test_the_two_handed_reach_turns_a_head_out_of_a_board_above_it(models):
     from flexgrasp.scene import Scene
     from flexgrasp.search.finishing import reach_grasp
     from flexgrasp.search.problem import Finish, GraspProblem
-    from flexgrasp.search.start import candidates_from, initial_state, seeded_mapping_net
 
-    box40 = trimesh.creation.box((0.4, 0.3, 0.3))
-    box40.apply_translation([0.0, 0.0, 0.90])
-    table = trimesh.creation.box((0.8, 0.6, 0.75))
-    table.apply_translation([0.0, 0.0, 0.375])
     cfg = small("search.hand=both", "search.two_hand_reach_steps=150")
-    bare = GraspProblem(Scene(box40, [table], name="box", hand="both"), models, cfg)
-    gen = torch.Generator().manual_seed(0)
-    with torch.no_grad():
-        z = torch.randn(8, 512, generator=gen)
-        c = candidates_from(seeded_mapping_net(bare)(z), initial_state(bare, 8, gen)).index([0])
-        verts = bare.evaluate(c, full=True).vertices[0].numpy()
-    head = models.body.skeleton.segment_of_vertex == 0  # SEGMENTS[0]: the head
+    box40, table, c, verts, head = _a_two_handed_human_at_a_table(models, cfg)
     top = verts[head][verts[head, 2].argmax()]
     board = trimesh.creation.box((0.3, 0.3, 0.02))
     board.apply_translation([top[0], top[1], top[2] - 0.01 + 0.01])
@@ -812,20 +822,9 @@ def test_the_spheres_take_a_head_off_a_board_through_it(models):
     from flexgrasp.geometry.sdf import ExactSDF
     from flexgrasp.scene import Scene
     from flexgrasp.search.problem import Candidates, GraspProblem
-    from flexgrasp.search.start import candidates_from, initial_state, seeded_mapping_net
 
-    box40 = trimesh.creation.box((0.4, 0.3, 0.3))
-    box40.apply_translation([0.0, 0.0, 0.90])
-    table = trimesh.creation.box((0.8, 0.6, 0.75))
-    table.apply_translation([0.0, 0.0, 0.375])
     cfg = small("search.hand=both")
-    bare = GraspProblem(Scene(box40, [table], name="box", hand="both"), models, cfg)
-    gen = torch.Generator().manual_seed(0)
-    with torch.no_grad():
-        z = torch.randn(8, 512, generator=gen)
-        c = candidates_from(seeded_mapping_net(bare)(z), initial_state(bare, 8, gen)).index([0])
-        verts = bare.evaluate(c, full=True).vertices[0].numpy()
-    head = models.body.skeleton.segment_of_vertex == 0  # SEGMENTS[0]: the head
+    box40, table, c, verts, head = _a_two_handed_human_at_a_table(models, cfg)
     centre = verts[head].mean(0)
     board = trimesh.creation.box((0.02, 0.4, 0.4))
     board.apply_translation([centre[0] + 0.02, centre[1], centre[2]])
