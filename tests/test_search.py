@@ -885,3 +885,18 @@ def test_auto_takes_two_hands_for_an_object_only_two_can_hold():
     assert not needs_two_hands(Scene(load_object("fryingpan"), [], name="pan"))  # a handle
     wide = trimesh.creation.box((0.7, 0.7, 0.7))  # too large for two hands as well
     assert not needs_two_hands(Scene(wide, [], name="crate"))
+
+
+def test_an_unjoined_two_handed_search_reports_the_farther_hand():
+    """The reason of an infeasible two-handed search names how far the best sample's farther
+    hand was: one hand on its grasp does not join the sample."""
+    from flexgrasp.search.run import closest_apart_mm
+
+    one = [{"hand_match_mm": 31.0}, {"hand_match_mm": 24.0}]
+    both = [
+        {"hand_match_mm": 0.6, "left_hand_match_mm": 20.6},
+        {"hand_match_mm": 145.3, "left_hand_match_mm": 0.4},
+        {"hand_match_mm": 33.6, "left_hand_match_mm": 21.9},
+    ]
+    assert closest_apart_mm(one) == 24.0
+    assert closest_apart_mm(both) == 20.6

@@ -471,7 +471,7 @@ def finalize(problem: GraspProblem, outcome: SearchOutcome, info: dict) -> Resul
         reason = "the search produced no finite candidate (numerical failure)"
         feasible = False
     elif not feasible:
-        reason = _unjoined_reason(min(r["hand_match_mm"] for r in rows), outcome, cfg)
+        reason = _unjoined_reason(closest_apart_mm(rows), outcome, cfg)
     agg["seconds_per_instance"] = None  # filled in by grasp() once the timing is known
     step = max(1, len(outcome.history) // 100)
     info = {
@@ -514,6 +514,12 @@ def _object_side_cm(
     for row, v in zip(out, at_start, strict=True):
         row["start_object_right_cm"] = float(v)
     return out
+
+
+def closest_apart_mm(rows: list[dict]) -> float:
+    """The smallest hand-to-grasp residual (mm) among samples' ``rows``; a two-handed sample
+    counts its farther hand (it joins only with both)."""
+    return min(max(r["hand_match_mm"], r.get("left_hand_match_mm", 0.0)) for r in rows)
 
 
 def _unjoined_reason(best_mm: float, outcome: SearchOutcome, cfg: Config) -> str:
