@@ -39,7 +39,15 @@ class InnerSpheres:
 
     def centres(self, vertices: np.ndarray) -> np.ndarray:
         """(..., V, 3) body vertices -> (..., S, 3) sphere centres."""
-        return 0.5 * (vertices[..., self.pairs[:, 0], :] + vertices[..., self.pairs[:, 1], :])
+        return chord_midpoints(vertices, self.pairs)
+
+
+def chord_midpoints(
+    vertices: np.ndarray | torch.Tensor, pairs: np.ndarray | torch.Tensor
+) -> np.ndarray | torch.Tensor:
+    """(..., V, 3) points (NumPy or torch) and (S, 2) index pairs into V -> (..., S, 3) the
+    pairs' midpoints: the spheres' centres, wherever the vertices are indexed from."""
+    return 0.5 * (vertices[..., pairs[:, 0], :] + vertices[..., pairs[:, 1], :])
 
 
 def inner_spheres(
@@ -83,7 +91,7 @@ def inner_spheres(
     if not pairs:
         return InnerSpheres(np.zeros((0, 2), dtype=np.int64), np.zeros(0))
     pairs = np.asarray(pairs, dtype=np.int64)
-    centres = 0.5 * (vertices[pairs[:, 0]] + vertices[pairs[:, 1]])
+    centres = chord_midpoints(vertices, pairs)
     radii = np.sqrt(igl.point_mesh_squared_distance(centres, vertices, faces)[0]) - skin_margin_m
     inside = igl.winding_number(vertices, faces, centres) > 0.5
     usable = np.flatnonzero(inside & (radii >= min_radius_m))

@@ -27,6 +27,7 @@ from flexgrasp.geometry.sampling import farthest_point_sampling
 from flexgrasp.geometry.sdf import ExactSDF, SDFGrid
 from flexgrasp.models import BodyModel, load_body_model
 from flexgrasp.models.base import SEGMENTS
+from flexgrasp.models.inner_spheres import chord_midpoints
 from flexgrasp.models.mirror import mirror_permutation, mirror_points, mirror_rotmat
 from flexgrasp.posture import (
     EFFORT_JOINTS,
@@ -368,7 +369,7 @@ class GraspProblem:
         # sphere term reads them)
         pairs, radii = np.zeros((0, 2), dtype=np.int64), np.zeros(0)
         if self.weights["obstacle_spheres"] > 0:
-            spheres, sk = self.body.inner_spheres, self.body.skeleton
+            spheres = self.body.inner_spheres
             arms = [SEGMENTS.index(f"{p}.{s}") for p in _ARM_SEGMENTS for s in "LR"]
             on_body = ~np.isin(sk.segment_of_vertex[spheres.pairs[:, 0]], arms)
             pairs, radii = spheres.pairs[on_body], spheres.radii[on_body]
@@ -472,7 +473,7 @@ class GraspProblem:
     def sphere_obstacle(self, verts: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
         """The sphere term (:func:`sphere_obstacle_loss`) of bodies ``verts`` (B, K, 3) whose
         spheres' vertex pairs are at ``pairs`` (S, 2) of their second axis. -> (B,)"""
-        centres = 0.5 * (verts[:, pairs[:, 0]] + verts[:, pairs[:, 1]])
+        centres = chord_midpoints(verts, pairs)
         return sphere_obstacle_loss(self.obstacle_sd(centres), self.sphere_radii)
 
     def freeze(self, c: Candidates, start: Candidates) -> Candidates:
