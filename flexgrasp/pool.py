@@ -85,6 +85,10 @@ class Worker:
             import torch
 
             torch.set_num_threads(threads)
+            # libigl's winding numbers and distances start one thread per core unless told
+            # (read at its first parallel call, which comes later): two workers of one CPU
+            # would each run two
+            os.environ["IGL_NUM_THREADS"] = str(threads)
         self.setup = setup
         self.state: Any = None
         self.ready = setup is None

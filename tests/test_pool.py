@@ -2,6 +2,10 @@
 a raising job is a failed outcome, a failing setup is retried on the next job, Ctrl-C
 passes through, and more than one worker asks for Ray."""
 
+import os
+import subprocess
+import sys
+
 import pytest
 
 from flexgrasp.pool import PoolError, Worker, WorkerPool
@@ -47,3 +51,18 @@ def test_more_than_one_worker_needs_ray():
         WorkerPool(None, workers=2)
     with pytest.raises(PoolError, match="at least 1"):
         WorkerPool(None, workers=0)
+
+
+def test_a_worker_of_one_thread_keeps_torch_and_libigl_to_one():
+    # in a child process: the settings are process-wide
+    code = (
+        "import os, torch\n"
+        "from flexgrasp.pool import Worker\n"
+        "Worker(None, threads=1)\n"
+        "print(torch.get_num_threads(), os.environ.get('IGL_NUM_THREADS'))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "IGL_NUM_THREADS"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+    )
+    assert out.stdout.split() == ["1", "1"]

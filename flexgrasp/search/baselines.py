@@ -8,7 +8,6 @@ import math
 
 import numpy as np
 import torch
-from cmaes import CMA
 
 from flexgrasp.search.outcome import Progress, SearchOutcome, finish, finite_or_inf, report
 from flexgrasp.search.problem import Candidates, GraspProblem
@@ -98,6 +97,8 @@ def cmaes_search(problem: GraspProblem, progress: Progress | None = None) -> Sea
     evaluated as one batch) for ``search.cmaes_generations``; the best of each run is kept.
     Variables are searched in the units of :func:`_units`.
     """
+    from cmaes import CMA  # here: ~0.7 s of import that FLEX's workers never need
+
     s = problem.cfg.search
     sizes = _sizes(problem)
     gen = torch.Generator().manual_seed(s.seed)
