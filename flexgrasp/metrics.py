@@ -80,7 +80,18 @@ def obstacle_penetration(
     """% of human vertices (V, 3) inside the obstacles by more than sigma's distance."""
     if obstacle_sdf is None:
         return 0.0
-    return contact_penetration_from_sd(human_to_obstacle_sd(human_vertices, obstacle_sdf), sigma)[1]
+    v = np.asarray(human_vertices, dtype=np.float64).reshape(-1, 3)
+    if len(v) == 0:
+        return 0.0
+    # only vertices in the obstacles' bounding box can be inside (outside a surface's convex
+    # hull the winding number stays below 1/2), so only they are queried: a standing body is
+    # mostly in front of the furniture, and each query costs a winding number
+    lo, hi = obstacle_sdf.bounds
+    in_box = np.flatnonzero(np.all((v >= lo) & (v <= hi), axis=1))
+    if len(in_box) == 0:
+        return 0.0
+    sd = human_to_obstacle_sd(v[in_box], obstacle_sdf)
+    return float(100 * (np.count_nonzero(sd < -sigma_to_metres(sigma)) / len(v)))
 
 
 def ground_distance_cm(human_vertices: np.ndarray) -> float:

@@ -166,6 +166,25 @@ def test_obstacle_penetration_ground_and_diversity():
     assert sigma_to_metres(1e-6) == pytest.approx(0.001)
 
 
+def test_obstacle_penetration_queries_only_the_bounding_box_and_counts_as_all():
+    """Only vertices in the obstacles' bounding box are queried, yet the figure is the one
+    every vertex's exact distance gives, on an open mesh too (a box without its top)."""
+    box = trimesh.creation.box(extents=[0.6, 0.4, 0.8])
+    box.apply_translation([0.0, 0.0, 0.4])
+    top = np.flatnonzero(box.triangles_center[:, 2] > 0.79)
+    open_box = trimesh.Trimesh(box.vertices, np.delete(box.faces, top, axis=0), process=False)
+    rng = np.random.default_rng(1)
+    pts = rng.uniform([-1.0, -1.0, -0.2], [1.0, 1.0, 1.4], (20_000, 3))
+    for mesh in (box, open_box):
+        exact = ExactSDF([mesh], margin_m=0.005)
+        queried = []
+        original = exact.query
+        exact.query = lambda p, o=original, q=queried: q.append(len(p)) or o(p)
+        every = 100 * np.mean(original(pts)[0] + exact.margin_m < -0.001)
+        assert obstacle_penetration(pts, exact, 1e-6) == every
+        assert 0 < every < 20 and sum(queried) < 0.25 * len(pts)
+
+
 # ------------------------------------------------------------------ evaluation
 def test_eval_is_resumable_and_writes_the_reports(small_set, tmp_path):
     from flexgrasp.config import Config

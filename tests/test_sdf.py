@@ -222,6 +222,34 @@ def test_exact_refinement_takes_the_side_from_the_lattice():
     assert torch.allclose(grid.value_and_grad(p[band])[0], value)
 
 
+def test_band_shares_winding_numbers_between_neighbours(monkeypatch):
+    """Band samples the surface separates from their coarse sample take the side of a
+    checkerboard neighbour with its own winding number where their free balls meet: on
+    closed panels the grid is the one every sample's own winding number gives, from fewer
+    winding numbers; on the open shelf at most 1 in 10,000 samples takes another side."""
+    import flexgrasp.geometry.sdf as sdf_module
+
+    band_values, query = sdf_module._band_values, ExactSDF.query
+    for meshes, closed in ((_cabinet(True), True), (_open_shelf(), False)):
+        sdf = ExactSDF(meshes, margin_m=MARGIN)
+        queried: list[int] = []
+        monkeypatch.setattr(
+            ExactSDF, "query", lambda s, p, n=queried: n.append(len(p)) or query(s, p)
+        )
+        shared = SDFGrid.from_exact(sdf, voxel_m=0.01).values
+        n_shared, queried[:] = sum(queried), []
+        monkeypatch.setattr(
+            sdf_module, "_band_values", lambda s, p, q, g, lattice=None: band_values(s, p, q, g)
+        )
+        own = SDFGrid.from_exact(sdf, voxel_m=0.01).values
+        monkeypatch.setattr(sdf_module, "_band_values", band_values)
+        assert n_shared < 0.95 * sum(queried)
+        # a sample differs only by its side, its distance its own: d - m against -d - m
+        differ = shared != own
+        assert torch.allclose((shared + own)[differ], torch.tensor(-2 * MARGIN), atol=1e-6)
+        assert differ.sum().item() <= (0 if closed else 1e-4 * own.numel())
+
+
 def _cabinet(front: bool) -> list[trimesh.Trimesh]:
     """A 60 x 50 x 80 cm cabinet of 18 mm panels standing on legs; with or without a front."""
     w, d, h, t = 0.6, 0.5, 0.8, 0.018

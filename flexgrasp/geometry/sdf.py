@@ -235,7 +235,8 @@ class SDFGrid(torch.nn.Module):
         idx = np.nonzero(np.abs(q_sd) - gap <= 3.0 * voxel)
         pts = np.stack([lo[0] + idx[2] * voxel, lo[1] + idx[1] * voxel, lo[2] + idx[0] * voxel], -1)
         fine = fine.astype(np.float32)
-        fine[idx] = _band_values(sdf, pts, q_sd[idx], gap[idx])
+        lattice = (np.ravel_multi_index(idx, fine.shape), fine.shape, voxel)
+        fine[idx] = _band_values(sdf, pts, q_sd[idx], gap[idx], lattice)
         return cls(torch.from_numpy(fine), lo, voxel, exact=sdf)
 
     def fill_enclosed(
@@ -435,19 +436,29 @@ class SDFGrid(torch.nn.Module):
         return value, grad
 
 
-def _band_values(sdf: ExactSDF, pts: np.ndarray, q_sd: np.ndarray, gap: np.ndarray) -> np.ndarray:
+def _band_values(
+    sdf: ExactSDF,
+    pts: np.ndarray,
+    q_sd: np.ndarray,
+    gap: np.ndarray,
+    lattice: tuple[np.ndarray, tuple[int, int, int], float] | None = None,
+) -> np.ndarray:
     """Exact signed distances (thickened) at the band samples ``pts`` (N, 3), given each
     one's nearest coarse sample: its exact (thickened) value ``q_sd`` (N,) and distance
-    ``gap`` (N,) metres.
+    ``gap`` (N,) metres; ``lattice``: the samples' flat indices (N,) in the fine grid of
+    that shape (D, H, W) and voxel (m), to share winding numbers between neighbours.
 
-    The winding number costs ~14x the closest point, and real furniture puts a third of a
-    grid in the band, so the sign is taken from q where no surface can lie between: where
-    |p - q| is less than the sum of p's and q's distances to the surface (their free balls
-    meet, and the segment between them lies in the two; 76 % of the band of a furniture
-    wall, against 67 % where one ball had to hold the other point). Only the samples the
-    surface separates from q need their own winding number. (Across the holes of a non-watertight
-    mesh the winding number crosses 1/2 in free space; there the two signs may differ, as
-    they do between the fast winding number's approximation orders.)"""
+    The winding number costs 5-10x the closest point, and real furniture puts a third of a
+    grid in the band, so the side is carried wherever no surface can lie between two points
+    whose distances are known: where |p - q| is less than the sum of their distances to the
+    surface, their free balls meet, and the segment between them lies in the two. First
+    from q (76 % of the band of a furniture wall, against 67 % where one ball had to hold
+    the other point); then, of the rest, half (one colour of a 3D checkerboard) get their
+    own winding numbers and the other half the side of such a neighbour wherever their balls
+    meet (:func:`_neighbour_sides`). Only the samples the surface separates from q and from
+    every such neighbour need their own winding number. (Across the holes of a
+    non-watertight mesh the winding number crosses 1/2 in free space; there the carried
+    sign may differ, as it does between the fast winding number's approximation orders.)"""
     dist = sdf.unsigned_distance(pts)
     q_raw = q_sd + sdf.margin_m  # the surface's own signed distance at q
     inside = q_raw < 0
@@ -455,10 +466,64 @@ def _band_values(sdf: ExactSDF, pts: np.ndarray, q_sd: np.ndarray, gap: np.ndarr
     # than the float32 error of the distances (points on a face's plane are common)
     tol = 1e-4
     sure = (np.abs(q_raw) > tol) & (gap + tol < dist + np.abs(q_raw))
+
+    def own_sides(which: np.ndarray) -> None:
+        if len(which):
+            inside[which] = sdf.query(pts[which])[0] + sdf.margin_m < 0
+
     unsure = np.flatnonzero(~sure)
-    if len(unsure):
-        inside[unsure] = sdf.query(pts[unsure])[0] + sdf.margin_m < 0
+    if lattice is None:
+        own_sides(unsure)
+    else:
+        first, second, source = _neighbour_sides(*lattice, unsure, dist, tol)
+        own_sides(first)
+        carried = source >= 0
+        inside[second[carried]] = inside[first[source[carried]]]
+        own_sides(second[~carried])
     return (np.where(inside, -dist, dist) - sdf.margin_m).astype(np.float32)
+
+
+def _neighbour_sides(
+    flat: np.ndarray,
+    shape: tuple[int, int, int],
+    voxel: float,
+    unsure: np.ndarray,
+    dist: np.ndarray,
+    tol: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split the band samples ``unsure`` (indices into the band, whose flat lattice indices
+    ``flat`` (N,) ascend in a grid of ``shape`` (D, H, W)) by the colour of a 3D checkerboard:
+    ``first`` (x + y + z even) and ``second``; returns (first, second, source), source
+    (len(second),) the position in ``first`` of a 6-neighbour whose free ball meets the
+    sample's (voxel + ``tol`` < the sum of their distances ``dist`` (N,) m), -1 where none.
+
+    Only neighbours with their own winding numbers lend a side: a side carried on from
+    sample to sample would follow the free space through a missing face into a panel that
+    the winding number calls solid."""
+    nz, ny, nx = shape
+    z, rest = np.divmod(flat[unsure], ny * nx)
+    y, x = np.divmod(rest, nx)
+    even = (x + y + z) % 2 == 0
+    first, second = unsure[even], unsure[~even]
+    source = np.full(len(second), -1, dtype=np.int64)
+    if not len(first):
+        return first, second, source
+    first_flat = flat[first]
+    at, d = flat[second], dist[second]
+    x, y, z = x[~even], y[~even], z[~even]
+    for step, valid in (
+        (1, x < nx - 1),
+        (-1, x > 0),
+        (nx, y < ny - 1),
+        (-nx, y > 0),
+        (ny * nx, z < nz - 1),
+        (-ny * nx, z > 0),
+    ):
+        nb = at + step
+        j = np.minimum(np.searchsorted(first_flat, nb), len(first) - 1)
+        take = valid & (source < 0) & (first_flat[j] == nb) & (voxel + tol < d + dist[first[j]])
+        source[take] = j[take]
+    return first, second, source
 
 
 def _trilinear(grid: SDFGrid, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
