@@ -309,3 +309,33 @@ def test_a_base_on_the_floor_pushes_a_foot_out_of_its_front_or_top_not_into_the_
     wall = trimesh.creation.box((0.6, 0.4, 0.6))
     wall.apply_translation([0.0, 0.2, 1.6])
     assert SDFGrid.from_exact(ExactSDF([wall], margin_m=MARGIN), voxel_m=0.01).solid_floor() == 0
+
+
+def test_one_closed_body_takes_the_cheaper_pseudo_normal_sign():
+    """``sign="auto"``: a closed, consistently wound object takes its sides from the
+    pseudo-normal, as the winding number gives them; open meshes, several meshes and an
+    object whose parts run through each other (GRAB's teapot) keep the winding number."""
+    from flexgrasp.data.objects import load_object
+
+    with pytest.raises(ValueError, match="sign"):
+        ExactSDF([trimesh.creation.box()], sign="normal")
+    mug = load_object("mug")
+    fast, full = ExactSDF([mug], margin_m=0.0, sign="auto"), ExactSDF([mug], margin_m=0.0)
+    if fast.bvh is None:
+        pytest.skip("warp is not importable here")
+    assert fast.normal_sign and not full.normal_sign
+    rng = np.random.default_rng(6)
+    p = mug.sample(5000, seed=1) + rng.normal(0, 0.01, (5000, 3))
+    (sd_fast, near_fast), (sd_full, near_full) = fast.query(p), full.query(p)
+    off = np.abs(sd_full) > 1e-4  # on the surface either side is right
+    assert np.array_equal(sd_fast[off] < 0, sd_full[off] < 0)
+    assert np.allclose(np.abs(sd_fast), np.abs(sd_full)) and np.allclose(near_fast, near_full)
+    assert 0.2 < np.mean(sd_full < 0) < 0.8
+    top = np.flatnonzero(mug.triangles_center[:, 2] > mug.bounds[1, 2] - 0.01)
+    for kept in (
+        [trimesh.Trimesh(mug.vertices, np.delete(mug.faces, top, axis=0))],  # open
+        [mug, mug.copy().apply_translation([0.3, 0, 0])],  # two meshes
+        [load_object("teapot")],  # closed, yet its pseudo-normal errs 2 cm out
+    ):
+        sdf = ExactSDF(kept, margin_m=0.0, sign="auto")
+        assert sdf.bvh is not None and not sdf.normal_sign

@@ -43,6 +43,27 @@ def _merge(meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh]) -> tuple[np.ndar
     return v, f
 
 
+def _sign_check_points(meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh]) -> np.ndarray | None:
+    """Points on both sides of a single closed, consistently wound mesh's surface (0.5 to
+    20 mm along the normals of 1,024 seeded surface samples, where a hand's vertices come)
+    and 512 in its box; None for any other mesh (several, open, inconsistently wound or of
+    several bodies). Inner faces or parts through each other (a teapot's lid) mislead the
+    pseudo-normal up to 2 cm out at ~0.2 % of such points: 8,700 of them catch that."""
+    if not isinstance(meshes, trimesh.Trimesh):
+        if len(meshes) != 1:
+            return None
+        meshes = meshes[0]
+    m = meshes
+    if len(m.faces) == 0 or not (m.is_watertight and m.is_winding_consistent) or m.body_count != 1:
+        return None
+    on, face = trimesh.sample.sample_surface(m, 1024, seed=0)
+    normal = m.face_normals[face]
+    offsets = [-0.01, -0.003, -0.0005, 0.0005, 0.003, 0.01, 0.02, 0.005]
+    around = np.concatenate([on + k * normal for k in offsets])
+    box = np.random.default_rng(0).uniform(*m.bounds, (512, 3))
+    return np.concatenate([around, box])
+
+
 class ExactSDF:
     """Exact signed distance to the union of meshes, thickened by ``margin_m``.
 
@@ -50,11 +71,24 @@ class ExactSDF:
     """
 
     def __init__(
-        self, meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh], margin_m: float = 0.005
+        self,
+        meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh],
+        margin_m: float = 0.005,
+        sign: str = "winding",
     ):
+        """sign: ``"winding"`` (the generalized winding number, robust to holes, several
+        parts and self-intersections) or ``"auto"``: where the meshes are one closed,
+        consistently wound body and its pseudo-normal agrees with the winding number on
+        points around its surface, the side comes from the closest point's pseudo-normal
+        (~5x cheaper a query; a grasped object, not furniture)."""
+        if sign not in ("winding", "auto"):
+            raise ValueError(f"sign must be 'winding' or 'auto', not {sign!r}")
         self.vertices, self.faces = _merge(meshes)
         self.margin_m = float(margin_m)
         self._bvh: MeshBVH | None | bool = False  # False: not built yet
+        #: points around the surface on which the two signs must agree (None: winding only)
+        self._sign_check = _sign_check_points(meshes) if sign == "auto" else None
+        self.normal_sign = False
 
     @classmethod
     def from_arrays(cls, vertices: np.ndarray, faces: np.ndarray, margin_m: float = 0.0):
@@ -64,6 +98,7 @@ class ExactSDF:
         sdf.faces = np.ascontiguousarray(faces, dtype=np.int64)
         sdf.margin_m = float(margin_m)
         sdf._bvh = False
+        sdf._sign_check, sdf.normal_sign = None, False
         return sdf
 
     def __getstate__(self) -> dict:  # the Warp mesh does not pickle; it is rebuilt on use
@@ -74,6 +109,10 @@ class ExactSDF:
         """The mesh's prebuilt hierarchy (None: libigl answers the queries)."""
         if self._bvh is False:
             self._bvh = mesh_bvh(self.vertices, self.faces)
+            check = self._sign_check
+            if self._bvh is not None and check is not None:
+                winding = self._bvh.query(check)[1]
+                self.normal_sign = bool(np.array_equal(winding, self._bvh.query(check, True)[1]))
         return self._bvh
 
     @property
@@ -96,7 +135,7 @@ class ExactSDF:
             return sd, closest
         q = p[ok] if len(ok) < len(p) else p
         if self.bvh is not None:
-            dist, inside, near = self.bvh.query(q)
+            dist, inside, near = self.bvh.query(q, normal_sign=self.normal_sign)
         else:
             # exact unsigned distance; sign from the generalized winding number (> 0.5
             # inside), robust to holes (igl's combined fast-winding mode loses ~1e-5 m)
