@@ -14,15 +14,10 @@ line's help stay fast, without torch.
 from __future__ import annotations
 
 import importlib
-import os
 from typing import TYPE_CHECKING
 
-# torch's OpenMP threads spin ~300,000 times after each parallel region before they sleep;
-# on few cores they then compete with the Warp kernels' threads, which the search runs between
-# torch's operations: a step of 500 candidates took ~20 % longer (docs/method.md,
-# "Performance"). Read once, when torch loads its OpenMP library: set before torch is imported.
-os.environ.setdefault("GOMP_SPINCOUNT", "10000")
-
+# first: the OpenMP spin count must be set before torch loads (flexgrasp/openmp.py)
+import flexgrasp.openmp  # noqa: F401, I001
 from flexgrasp.config import Config
 from flexgrasp.errors import ConfigError, FlexgraspError, MeshError, ModelFileError
 from flexgrasp.version import __version__

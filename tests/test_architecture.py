@@ -12,7 +12,7 @@ import flexgrasp
 
 #: bottom to top; the names are the first component below ``flexgrasp``
 LAYERS = [
-    ["errors", "version"],
+    ["errors", "version", "openmp"],
     ["config", "safe_files", "pool"],
     ["data", "geometry"],
     ["models"],

@@ -29,6 +29,7 @@ from flexgrasp.models import BodyModel, load_body_model
 from flexgrasp.models.base import SEGMENTS
 from flexgrasp.models.inner_spheres import chord_midpoints
 from flexgrasp.models.mirror import mirror_permutation, mirror_points, mirror_rotmat
+from flexgrasp.openmp import warn_if_spinning
 from flexgrasp.posture import (
     EFFORT_JOINTS,
     FEET,
@@ -133,6 +134,7 @@ class Models:
     @classmethod
     def load(cls, cfg: Config) -> Models:
         """The models and priors the configuration names, on ``models.device``."""
+        warn_if_spinning(torch.get_num_threads())
         body = load_body_model(cfg.models, cfg.body)
         pose, ground, grasp_prior = load_priors(cfg, body)
         dev = cfg.models.device
