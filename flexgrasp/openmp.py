@@ -2,8 +2,8 @@
 
 torch's OpenMP threads spin ~300,000 times after each parallel region before they sleep; on
 few cores they then compete with the Warp kernels' threads, which the search runs between
-torch's operations: a step of 500 candidates took 15-20 % longer (docs/method.md,
-"Performance"). libgomp reads ``GOMP_SPINCOUNT`` once, when torch loads it, so
+torch's operations: the obstacle distances of 500 candidates took 21 against 13.5 ms, a
+step 0-25 % longer (docs/method.md, "Performance"). libgomp reads ``GOMP_SPINCOUNT`` once, when torch loads it, so
 ``import flexgrasp`` sets it before torch is imported; where torch came first it is too late,
 and :func:`warn_if_spinning` says so.
 """
@@ -25,8 +25,9 @@ def warn_if_spinning(threads: int) -> None:
     if SPIN_SET_TOO_LATE and threads > 1:
         warnings.warn(
             "torch was imported before flexgrasp, so its OpenMP threads spin after each "
-            "operation and slow the search's kernels down (~15 % a step on 2 cores): import "
-            "flexgrasp first, or set GOMP_SPINCOUNT=10000 before starting Python",
+            "operation and slow the search's Warp kernels down (the obstacle distances 1.6x on "
+            "2 cores): import flexgrasp first, or set GOMP_SPINCOUNT=10000 before starting "
+            "Python",
             stacklevel=3,
         )
 
