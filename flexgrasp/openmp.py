@@ -2,10 +2,10 @@
 
 torch's OpenMP threads spin ~300,000 times after each parallel region before they sleep; on
 few cores they then compete with the Warp kernels' threads, which the search runs between
-torch's operations: the obstacle distances of 500 candidates took 21 against 13.5 ms, a
-step 0-25 % longer (docs/method.md, "Performance"). libgomp reads ``GOMP_SPINCOUNT`` once, when torch loads it, so
-``import flexgrasp`` sets it before torch is imported; where torch came first it is too late,
-and :func:`warn_if_spinning` says so.
+torch's operations: the obstacle distances of 500 candidates took 21 against 13.5 ms, a step
+0-25 % longer (docs/method.md, "Performance"). libgomp reads ``GOMP_SPINCOUNT`` once, when
+torch loads it, so ``import flexgrasp`` sets it before torch is imported; where torch came
+first it is too late, and :func:`warn_if_spinning` says so.
 """
 
 from __future__ import annotations
