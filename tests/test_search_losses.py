@@ -116,6 +116,45 @@ def test_balance_loss_follows_the_hull_between_staggered_feet():
         assert loss.item() == pytest.approx(max(-margin, 0.0), abs=2e-3)
 
 
+def test_balance_loss_reads_only_the_contacts_and_finds_the_same_corners():
+    """The contacts are gathered first (a standing body touches with a few dozen of the
+    points that may): the loss and its gradient are those of the extreme points over all
+    points, ties to the first, bodies without contact included."""
+    from flexgrasp.search.losses import balance_loss
+
+    rng = np.random.default_rng(3)
+    points = torch.as_tensor(rng.uniform([-0.3, -0.3, 0.0], [0.3, 0.3, 0.1], (64, 211, 3)))
+    points = points.float()
+    points[::7, :, 2] += 0.5  # in the air
+    points[1, 5:9] = points[1, 4]  # tied extremes
+    com = torch.as_tensor(rng.uniform([-0.4, -0.4, 0.8], [0.4, 0.4, 1.0], (64, 3))).float()
+
+    def over_all_points(points, com, band_m=0.02, margin_m=0.02, directions=32):
+        angle = torch.arange(directions) * (2 * torch.pi / directions)
+        u = torch.stack([torch.cos(angle), torch.sin(angle)], 1)
+        touching = points[..., 2] <= band_m
+        reach = (u @ points[..., :2].transpose(1, 2)).masked_fill(~touching[:, None], -1e3)
+        corner = torch.gather(points[..., :2], 1, reach.argmax(2)[..., None].expand(-1, -1, 2))
+        edge = torch.roll(corner, -1, 1) - corner
+        length = edge.norm(dim=-1, keepdim=True)
+        normal = torch.where(
+            length > 1e-6, torch.stack([edge[..., 1], -edge[..., 0]], -1) / length, u
+        )
+        beyond = ((com[:, None, :2] - corner) * normal.detach()).sum(-1)
+        beyond = torch.where(touching.any(1, keepdim=True), beyond, torch.tensor(1.0))
+        return torch.relu(beyond.amax(1) + margin_m)
+
+    grads = []
+    for loss_of in (balance_loss, over_all_points):
+        p, c = points.clone().requires_grad_(), com.clone().requires_grad_()
+        loss = loss_of(p, c)
+        loss.sum().backward()
+        grads.append((loss.detach(), p.grad, c.grad))
+    assert (grads[0][0] > 0).any() and (grads[0][0] == 0).any()
+    for ours, reference in zip(grads[0], grads[1], strict=True):
+        assert torch.equal(ours, reference)
+
+
 def test_free_arm_and_flat_feet_losses():
     from flexgrasp.search.losses import flat_feet_loss, free_arm_loss
 

@@ -145,9 +145,15 @@ def balance_loss(
     u = torch.stack([torch.cos(angle), torch.sin(angle)], 1).to(points)  # (D, 2)
     with torch.no_grad():
         touching = points[..., 2] <= band_m  # (B, P)
-        # (B, D, P): the arg-max runs along contiguous memory
-        reach = (u @ points[..., :2].transpose(1, 2)).masked_fill_(~touching[:, None, :], -1e3)
-        extreme = reach.argmax(2)  # (B, D) the contact furthest out in each direction
+        # the contacts first, in their order (a tie goes to the first, as over all points):
+        # standing bodies touch with a few dozen of the points that may
+        k = max(int(touching.sum(1).max()), 1) if touching.numel() else 1
+        order = torch.argsort(touching.to(torch.uint8), dim=1, descending=True, stable=True)
+        order = order[:, :k]
+        xy = torch.gather(points[..., :2], 1, order[..., None].expand(-1, -1, 2))
+        # (B, D, K): the arg-max runs along contiguous memory
+        reach = (u @ xy.transpose(1, 2)).masked_fill_(~touching.gather(1, order)[:, None], -1e3)
+        extreme = order.gather(1, reach.argmax(2))  # (B, D) the contact furthest out in each
     corner = torch.gather(points[..., :2], 1, extreme[..., None].expand(-1, -1, 2))  # (B, D, 2)
     with torch.no_grad():
         # counter-clockwise edges; a corner hit by two directions in a row has none, and the
