@@ -201,18 +201,16 @@ def _mesh_kernel():
     if wp is None:
         return None
 
-    @wp.kernel
-    def closest_point_and_sign(
+    @wp.func
+    def write_closest(
+        q: wp.MeshQueryPoint,
         mesh: wp.uint64,
-        pts: wp.array(dtype=wp.vec3),
-        accuracy: float,
+        p: wp.vec3,
+        i: int,
         out_dist: wp.array(dtype=wp.float32),
         out_inside: wp.array(dtype=wp.int32),
         out_closest: wp.array(dtype=wp.vec3),
     ):
-        i = wp.tid()
-        p = pts[i]
-        q = wp.mesh_query_point_sign_winding_number(mesh, p, 1.0e10, accuracy, 0.5)
         if q.result:
             c = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
             out_closest[i] = c
@@ -224,28 +222,25 @@ def _mesh_kernel():
             out_inside[i] = 0
 
     @wp.kernel
-    def closest_point_and_normal_sign(
+    def closest_point_and_sign(
         mesh: wp.uint64,
         pts: wp.array(dtype=wp.vec3),
         accuracy: float,
+        normal_sign: int,
         out_dist: wp.array(dtype=wp.float32),
         out_inside: wp.array(dtype=wp.int32),
         out_closest: wp.array(dtype=wp.vec3),
     ):
-        # the side from the angle-weighted pseudo-normal at the closest point: exact on one
-        # closed, consistently wound surface, and no dearer than the closest point itself
         i = wp.tid()
         p = pts[i]
-        q = wp.mesh_query_point_sign_normal(mesh, p, 1.0e10, 1.0e-3)
-        if q.result:
-            c = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
-            out_closest[i] = c
-            out_dist[i] = wp.length(p - c)
-            out_inside[i] = wp.where(q.sign < 0.0, 1, 0)
+        if normal_sign != 0:
+            # the side from the angle-weighted pseudo-normal at the closest point: exact on
+            # one closed, consistently wound surface, and no dearer than the closest point
+            q = wp.mesh_query_point_sign_normal(mesh, p, 1.0e10, 1.0e-3)
+            write_closest(q, mesh, p, i, out_dist, out_inside, out_closest)
         else:
-            out_closest[i] = p
-            out_dist[i] = 1.0e10
-            out_inside[i] = 0
+            q = wp.mesh_query_point_sign_winding_number(mesh, p, 1.0e10, accuracy, 0.5)
+            write_closest(q, mesh, p, i, out_dist, out_inside, out_closest)
 
     @wp.kernel
     def closest_distance(
@@ -311,12 +306,7 @@ def _mesh_kernel():
         out_grad[i] = sign * (p - c) / wp.max(d, 1.0e-12)
         out_winding[i] = winding
 
-    return wp, (
-        closest_point_and_sign,
-        closest_distance,
-        signed_distance_near_grid,
-        closest_point_and_normal_sign,
-    )
+    return wp, (closest_point_and_sign, closest_distance, signed_distance_near_grid)
 
 
 class MeshBVH:
@@ -331,8 +321,7 @@ class MeshBVH:
         compiled = _mesh_kernel()
         if compiled is None:
             raise RuntimeError("Warp is not usable here")
-        wp, kernels = compiled
-        self._kernel, self._distance_kernel, self._near_grid_kernel, self._normal_kernel = kernels
+        wp, (self._kernel, self._distance_kernel, self._near_grid_kernel) = compiled
         self._wp = wp
         self.accuracy = float(accuracy)
         self._points = wp.array(np.asarray(vertices, dtype=np.float32), dtype=wp.vec3, device="cpu")
@@ -380,8 +369,8 @@ class MeshBVH:
         inside = torch.empty(n, dtype=torch.int32)
         closest = torch.empty(n, 3, dtype=torch.float32)
         # a winding number costs microseconds: worth two threads from 1,000 points
-        kernel = self._normal_kernel if normal_sign else self._kernel
-        self._run(kernel, points, [dist, inside, closest], min_items=1000, extra=[self.accuracy])
+        extra = [self.accuracy, int(normal_sign)]
+        self._run(self._kernel, points, [dist, inside, closest], min_items=1000, extra=extra)
         return dist.numpy(), inside.numpy().astype(bool), closest.numpy()
 
     def distance(self, points: np.ndarray) -> np.ndarray:
