@@ -1,12 +1,12 @@
 from __future__ import annotations
 
-# before any test module imports torch: flexgrasp sets torch's OpenMP spin count, which
-# torch reads once, when it loads (flexgrasp/openmp.py)
-import flexgrasp  # noqa: F401, I001
-
 import numpy as np
 import pytest
 import trimesh
+
+# before any test module imports torch: flexgrasp sets torch's OpenMP spin count, which
+# torch reads once, when it loads (flexgrasp/openmp.py)
+import flexgrasp  # noqa: F401
 
 
 @pytest.fixture(scope="session")
