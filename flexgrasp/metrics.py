@@ -87,11 +87,11 @@ def obstacle_penetration(
     # hull the winding number stays below 1/2), so only they are queried: a standing body is
     # mostly in front of the furniture, and each query costs a winding number
     lo, hi = obstacle_sdf.bounds
-    in_box = np.flatnonzero(np.all((v >= lo) & (v <= hi), axis=1))
-    if len(in_box) == 0:
-        return 0.0
-    sd = human_to_obstacle_sd(v[in_box], obstacle_sdf)
-    return float(100 * (np.count_nonzero(sd < -sigma_to_metres(sigma)) / len(v)))
+    in_box = np.all((v >= lo) & (v <= hi), axis=1)
+    sd = np.full(len(v), np.inf)
+    if in_box.any():
+        sd[in_box] = human_to_obstacle_sd(v[in_box], obstacle_sdf)
+    return contact_penetration_from_sd(sd, sigma)[1]
 
 
 def ground_distance_cm(human_vertices: np.ndarray) -> float:

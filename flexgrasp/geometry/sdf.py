@@ -53,12 +53,12 @@ def _sign_check_points(meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh]) -> n
         if len(meshes) != 1:
             return None
         meshes = meshes[0]
-    m = meshes
+    m: trimesh.Trimesh = meshes
     if len(m.faces) == 0 or not (m.is_watertight and m.is_winding_consistent) or m.body_count != 1:
         return None
     on, face = trimesh.sample.sample_surface(m, 1024, seed=0)
     normal = m.face_normals[face]
-    offsets = [-0.01, -0.003, -0.0005, 0.0005, 0.003, 0.01, 0.02, 0.005]
+    offsets = [-0.01, -0.003, -0.0005, 0.0005, 0.003, 0.005, 0.01, 0.02]
     around = np.concatenate([on + k * normal for k in offsets])
     box = np.random.default_rng(0).uniform(*m.bounds, (512, 3))
     return np.concatenate([around, box])

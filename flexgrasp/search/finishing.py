@@ -240,7 +240,7 @@ def _close_body_fingers(problem: GraspProblem, ev: Evaluation, left: bool = Fals
         left_fingers if left else fingers,
         wrist_rot,
         wrist_pos + ev.transl,
-        ExactSDF([problem.scene.object_mesh], margin_m=0.0, sign="auto"),
+        problem.object_exact,
         lambda p: problem.obstacle_sd(p) + margin,
         problem.cfg.search,
         problem.contact_steps,

@@ -14,6 +14,7 @@ freezes (paper Table 3). Every search method reads it from here.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 
@@ -465,6 +466,13 @@ class GraspProblem:
     @property
     def grasp_dim(self) -> int:
         return self.grasp_prior.latent_dim
+
+    @functools.cached_property
+    def object_exact(self) -> ExactSDF:
+        """The object's own surface (no margin), exact; its sides from the pseudo-normal where
+        it is one closed body (``sign="auto"``): the contact step's, built once per problem
+        (two hands close on it)."""
+        return ExactSDF([self.scene.object_mesh], margin_m=0.0, sign="auto")
 
     def obstacle_sd(self, points: torch.Tensor) -> torch.Tensor:
         """(..., 3) -> signed distance (...) to the thickened obstacles (+1 m without any)."""
