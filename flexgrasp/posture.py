@@ -251,17 +251,6 @@ def segment_average(segment_of_vertex: np.ndarray | torch.Tensor) -> torch.Tenso
     return onehot / onehot.sum(1, keepdim=True).clamp_min(1)
 
 
-def segment_centres(average: torch.Tensor, vertices: torch.Tensor) -> torch.Tensor:
-    """(S, N) :func:`segment_average`, (B, N, 3) vertices -> (B, S, 3) segment centroids.
-
-    Each vertex is in one segment, so the product is a weighted sum into the segments: one
-    pass over the vertices (a GEMM needs them transposed, a copy each way: ~3x slower for
-    500 bodies)."""
-    weight, segment = average.to(vertices).max(0)  # (N,) each vertex's weight and segment
-    out = vertices.new_zeros(vertices.shape[0], average.shape[0], 3)
-    return out.index_add(1, segment, vertices * weight[:, None])
-
-
 #: the feet's segments (left, right)
 FEET = (SEGMENTS.index("foot.L"), SEGMENTS.index("foot.R"))
 

@@ -26,9 +26,9 @@ from flexgrasp.config import Config
 from flexgrasp.geometry.rotations import as_rotmat, axis_rotation
 from flexgrasp.geometry.sampling import farthest_point_sampling
 from flexgrasp.geometry.sdf import ExactSDF, SDFGrid
+from flexgrasp.geometry.vertex_major import take_rows, vertex_major
 from flexgrasp.models import BodyModel, load_body_model
 from flexgrasp.models.base import SEGMENTS
-from flexgrasp.models.inner_spheres import chord_midpoints
 from flexgrasp.models.mirror import mirror_permutation, mirror_points, mirror_rotmat
 from flexgrasp.openmp import warn_if_spinning
 from flexgrasp.posture import (
@@ -40,7 +40,6 @@ from flexgrasp.posture import (
     free_knee_flexion_deg,
     gravity_torques,
     segment_average,
-    segment_centres,
 )
 from flexgrasp.priors import (
     Grasp,
@@ -208,6 +207,30 @@ class Evaluation:
     left_grasp_orient: torch.Tensor | None = None
     left_grasp_transl: torch.Tensor | None = None
     left_grasp_vertices: torch.Tensor | None = None
+
+
+@dataclass
+class _Rows:
+    """What the losses read of a batch of B bodies, gathered at once from their vertex-major
+    vertices (:func:`take_rows`); (B, n, 3) in metres unless noted."""
+
+    centres: torch.Tensor  # (B, segments, 3) segment centroids
+    hand: torch.Tensor  # (B, H, 3) the right-hand vertices matched to the grasp
+    head: torch.Tensor  # (B, 2, 3) the back and the front of the head (gaze)
+    floor: torch.Tensor  # (B, P, 3) the vertices that may touch the floor
+    height: torch.Tensor  # (B, V) every vertex's height
+    feet: torch.Tensor  # (V,) bool: the vertex is on a foot
+    heels: list[torch.Tensor] | None  # left, right (B, h, 3), where the flat-feet term reads them
+    spheres: torch.Tensor | None  # (S, B, 3) vertex-major: the inner spheres' centres
+    left_hand: torch.Tensor | None  # (B, H, 3) two-handed problems: the body's left hand
+
+    def detached(self) -> _Rows:
+        def cut(v):
+            if isinstance(v, list):
+                return [t.detach() for t in v]
+            return None if v is None else v.detach()
+
+        return _Rows(**{f.name: cut(getattr(self, f.name)) for f in fields(self)})
 
 
 class GraspProblem:
@@ -422,8 +445,12 @@ class GraspProblem:
         self.effort_weights = effort_weights(self.segment_mass)
         self.effort_joints = [sk.joints[n] for n in EFFORT_JOINTS]
         self.segments_full = torch.as_tensor(sk.segment_of_vertex, device=self.device)
-        self.average_full = segment_average(sk.segment_of_vertex).float().to(self.device)
-        self.average_search = segment_average(sk.segment_of_vertex[ids]).float().to(self.device)
+        # full -> each vertex's segment and its weight in the segment's centroid (all
+        # vertices, or the search's subset)
+        self.centroid_groups = {}
+        for full, segment_of in ((True, sk.segment_of_vertex), (False, sk.segment_of_vertex[ids])):
+            weight, segment = segment_average(segment_of).float().max(0)
+            self.centroid_groups[full] = (segment.to(self.device), weight.to(self.device))
         # what may touch the floor: feet, shins and knees, and the seat (the trunk below the
         # hips); not the thighs, arms and head
         legs = [SEGMENTS.index(f"{p}.{s}") for p in ("foot", "shank") for s in "LR"]
@@ -480,11 +507,72 @@ class GraspProblem:
             return points.new_ones(points.shape[:-1])
         return self.obstacle_grid(points)
 
-    def sphere_obstacle(self, verts: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
-        """The sphere term (:func:`sphere_obstacle_loss`) of bodies ``verts`` (B, K, 3) whose
-        spheres' vertex pairs are at ``pairs`` (S, 2) of their second axis. -> (B,)"""
-        centres = chord_midpoints(verts, pairs)
-        return sphere_obstacle_loss(self.obstacle_sd(centres), self.sphere_radii)
+    @functools.cached_property
+    def _row_sets(self) -> dict[bool, dict[str, torch.Tensor]]:
+        """full -> {name: body rows (n,)} that :meth:`_take_rows` gathers: of the search's
+        vertex subset (False) or of all vertices (True)."""
+        vs, dev = self.body.vertex_sets, self.device
+
+        def ids(values) -> torch.Tensor:
+            return torch.as_tensor(np.asarray(values), dtype=torch.long, device=dev).reshape(-1)
+
+        search = {
+            "hand": self.pos_hand,
+            "head": ids(self.pos_head),
+            "floor": self.floor_candidates,
+        }
+        full = {"hand": ids(vs.right_hand), "head": ids([vs.head_back, vs.head_front])}
+        for rows, heels in ((search, self.heels_search), (full, self.heels_full)):
+            if all(len(h) for h in heels):
+                rows |= {"heel_l": heels[0], "heel_r": heels[1]}
+        if len(self.sphere_radii):
+            search |= {f"sphere_{k}": self.sphere_pairs_search[:, k] for k in (0, 1)}
+            full |= {f"sphere_{k}": self.sphere_pairs_full[:, k] for k in (0, 1)}
+        if self.two_handed:
+            search["left_hand"] = self.pos_hand_left
+            full["left_hand"] = ids(self.mirror_vertex[vs.right_hand])
+        return {False: search, True: full}
+
+    @functools.cached_property
+    def hand_weights_full(self) -> torch.Tensor:
+        """(H,) the weights of every right-hand vertex in hand matching (the wrist's
+        ``search.wrist_weight``)."""
+        vs = self.body.vertex_sets
+        weights = torch.ones(len(vs.right_hand), device=self.device)
+        weights[torch.as_tensor(vs.wrist)] = self.cfg.search.wrist_weight
+        return weights
+
+    @functools.cached_property
+    def _coarse_full(self) -> torch.Tensor:
+        ids = self.body.vertex_sets.subsampled.vertex_ids
+        return torch.as_tensor(np.asarray(ids), dtype=torch.long, device=self.device)
+
+    def _coarse_ids(self, full: bool) -> torch.Tensor:
+        """The subsampled graph's vertices among all vertices or the search's subset."""
+        return self._coarse_full if full else self.pos_coarse
+
+    def _take_rows(self, verts: torch.Tensor, full: bool) -> _Rows:
+        """The rows the losses read of vertex-major bodies ``verts`` (V, B, 3): all
+        vertices (``full``) or the search's subset."""
+        sets = self._row_sets[full]
+        segment, weight = self.centroid_groups[full]
+        centres, taken = take_rows(verts, segment, weight, len(SEGMENTS), list(sets.values()))
+        got = dict(zip(sets, taken, strict=True))
+        bv = {name: rows.transpose(0, 1) for name, rows in got.items()}
+        spheres = None
+        if "sphere_0" in got:
+            spheres = 0.5 * (got["sphere_0"] + got["sphere_1"])
+        return _Rows(
+            centres=centres.transpose(0, 1),
+            hand=bv["hand"],
+            head=bv["head"],
+            floor=verts.transpose(0, 1) if full else bv["floor"],
+            height=verts[..., 2].T,
+            feet=self.feet_full if full else self.feet_search,
+            heels=[bv["heel_l"], bv["heel_r"]] if "heel_l" in bv else None,
+            spheres=spheres,
+            left_hand=bv.get("left_hand"),
+        )
 
     def freeze(self, c: Candidates, start: Candidates) -> Candidates:
         """``c`` with the variables the ablation freezes replaced by their ``start`` values."""
@@ -492,28 +580,24 @@ class GraspProblem:
             setattr(c, name, getattr(start, name))
         return c
 
-    def _posture_terms(
-        self, verts: torch.Tensor, joints: torch.Tensor, full: bool
-    ) -> dict[str, torch.Tensor]:
-        """The posture terms of bodies (vertices of the subset, or all; world joints). A term
+    def _posture_terms(self, rows: _Rows, joints: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The posture terms of bodies (their gathered :class:`_Rows`; world joints). A term
         weighted 0 is still measured, without gradient: it cannot disturb the others."""
         if not any(self.weights[t] > 0 for t in POSTURE_TERMS):
             with torch.no_grad():
-                return self._posture_terms_of(verts.detach(), joints.detach(), full)
-        terms = self._posture_terms_of(verts, joints, full)
+                return self._posture_terms_of(rows.detached(), joints.detach())
+        terms = self._posture_terms_of(rows, joints)
         return {t: v if self.weights[t] > 0 else v.detach() for t, v in terms.items()}
 
-    def _posture_terms_of(self, verts, joints, full: bool) -> dict[str, torch.Tensor]:
+    def _posture_terms_of(self, rows: _Rows, joints: torch.Tensor) -> dict[str, torch.Tensor]:
         sk = self.body.skeleton
-        centres = segment_centres(self.average_full if full else self.average_search, verts)
+        centres = rows.centres
         com = centre_of_mass(centres, self.segment_mass)
-        feet = self.feet_full if full else self.feet_search
-        heels = self.heels_full if full else self.heels_search
-        flat = verts.new_zeros(len(verts))
-        if self.flat_feet_reach and all(len(h) for h in heels):
-            heel_z = torch.stack([verts[:, h, 2].amin(1) for h in heels], 1)
-            touching = verts[..., 2].detach() <= 0.02
-            feet_only = ~(touching & ~feet).any(1)
+        flat = joints.new_zeros(len(joints))
+        if self.flat_feet_reach and rows.heels is not None:
+            heel_z = torch.stack([h[..., 2].amin(1) for h in rows.heels], 1)
+            touching = rows.height.detach() <= 0.02
+            feet_only = ~(touching & ~rows.feet).any(1)
             flat = flat_feet_loss(heel_z, feet_only)
         torques = gravity_torques(centres, joints, self.effort_weights, self.effort_joints)
         j = {n: joints[:, sk.joints[n]] for n in ("shoulder.L", "elbow.L", "wrist.L")}
@@ -528,8 +612,7 @@ class GraspProblem:
             "free_arm_hang": free_arm_hang_loss(j["shoulder.L"], j["wrist.L"], max_hang),
             "crouch": crouch_loss(*(joints[:, ids] for ids in legs), self.free_knee_rad),
             "stance": stance_loss(centres[:, FEET[0]], centres[:, FEET[1]], self.max_stance_m),
-            # every vertex of the final bodies may touch; of the subset, the floor candidates
-            "balance": balance_loss(verts if full else verts[:, self.floor_candidates], com),
+            "balance": balance_loss(rows.floor, com),
             "flat_feet": flat,
             "effort": static_effort_loss(torques),
         }
@@ -567,7 +650,6 @@ class GraspProblem:
         finish: the finishing steps' changes (:class:`Finish`), applied after the pose-ground
         prior; the grasp's hand takes the finished fingers at the grasp prior's wrist.
         """
-        s = self.cfg.search
         pose = self.pose_prior.decode(c.pose_latent)
         if self.use_ground_prior:
             ground = self.ground_prior(pose)
@@ -619,37 +701,32 @@ class GraspProblem:
             vertex_ids=None if full else self.search_ids,
             left_hand_pose=left_fingers,
         )
+        # vertex-major (V, B, 3), the skinning GEMM's layout: its rows gather fast
+        verts = vertex_major(out.vertices)
         # the lowest vertex touches the floor (paper section 4.4)
-        lift = -out.vertices[..., 2].amin(1)
+        lift = -verts[..., 2].amin(0)
         transl = torch.cat([c.transl_xy, lift[:, None]], 1)
-        verts = out.vertices + transl[:, None]
+        verts = verts + transl
+        rows = self._take_rows(verts, full)
         if full:
             vs = self.body.vertex_sets
-            body_hand = verts[:, vs.right_hand]
             grasp_hand = grasp.vertices[:, vs.hand_vertex_ids]
-            weights_h = torch.ones(len(vs.right_hand), device=verts.device)
-            weights_h[torch.as_tensor(vs.wrist)] = s.wrist_weight
-            back, front = verts[:, vs.head_back], verts[:, vs.head_front]
-            coarse = vs.subsampled.vertex_ids
+            weights_h = self.hand_weights_full
             if left is not None:
-                left_pair = (verts[:, self.mirror_vertex[vs.right_hand]], left.vertices)
-                left_pair = (left_pair[0], left_pair[1][:, vs.hand_vertex_ids])
+                left_pair = (rows.left_hand, left.vertices[:, vs.hand_vertex_ids])
         else:
-            body_hand, grasp_hand = verts[:, self.pos_hand], grasp.vertices
-            weights_h = self.hand_weights
+            grasp_hand, weights_h = grasp.vertices, self.hand_weights
             if left is not None:
-                left_pair = (verts[:, self.pos_hand_left], left.vertices)
-            back, front = verts[:, self.pos_head[0]], verts[:, self.pos_head[1]]
-            coarse = self.pos_coarse
-        sd_all = self.obstacle_sd(verts)
-        sd_coarse = sd_all[:, coarse]
-        spheres = verts.new_zeros(len(verts))
-        if len(self.sphere_radii):
-            pairs = self.sphere_pairs_full if full else self.sphere_pairs_search
-            spheres = self.sphere_obstacle(verts, pairs)
+                left_pair = (rows.left_hand, left.vertices)
+        sd_vertex_major = self.obstacle_sd(verts)  # (V, B)
+        sd_all = sd_vertex_major.T
+        sd_coarse = sd_vertex_major.index_select(0, self._coarse_ids(full)).T
+        spheres = verts.new_zeros(verts.shape[1])
+        if rows.spheres is not None:
+            spheres = sphere_obstacle_loss(self.obstacle_sd(rows.spheres).T, self.sphere_radii)
         joints = out.joints + transl[:, None]
-        posture = self._posture_terms(verts, joints, full)
-        hand_match = hand_match_loss(body_hand, grasp_hand, weights_h)
+        posture = self._posture_terms(rows, joints)
+        hand_match = hand_match_loss(rows.hand, grasp_hand, weights_h)
         grasp_obstacle = torch.zeros_like(hand_match)
         if left is not None:  # both hands on their grasps, each weighted as the paper's one
             hand_match = hand_match + hand_match_loss(*left_pair, weights_h)
@@ -657,6 +734,7 @@ class GraspProblem:
                 grasp_obstacle = obstacle_intersection_loss(
                     self.obstacle_sd(torch.cat([grasp.vertices, left.vertices], 1))
                 )
+        back, front = rows.head[:, 0], rows.head[:, 1]
         terms = {
             "hand_match": hand_match,
             "obstacle_inter": obstacle_intersection_loss(sd_all),
@@ -677,7 +755,7 @@ class GraspProblem:
             grasp_orient=grasp.global_orient,
             grasp_transl=grasp.transl,
             grasp_vertices=grasp.vertices,
-            vertices=verts if full else None,
+            vertices=verts.transpose(0, 1).contiguous() if full else None,
             joints=joints if full else None,
             left_hand_pose=None if left is None else left.hand_pose,
             left_grasp_orient=None if left is None else left.global_orient,
