@@ -1,6 +1,6 @@
 import torch
 
-from flexgrasp.geometry.vertex_major import take_rows, vertex_major
+from flexgrasp.geometry.vertex_major import PointGroups, take_rows, vertex_major
 
 
 def _case(dtype=torch.float32):
@@ -16,7 +16,7 @@ def _case(dtype=torch.float32):
 def test_rows_and_group_sums_match_plain_gathers_with_their_gradients():
     verts, group, weight, index = _case()
     verts.requires_grad_(True)
-    sums, rows = take_rows(vertex_major(verts), group, weight, 4, index)
+    sums, rows = take_rows(vertex_major(verts), PointGroups(group, weight, 4), index)
     # the reference: gathers along the second axis and per-group centroids
     ref_rows = [verts[:, i] for i in index]
     ref_sums = torch.stack([verts[:, group == g].mean(1) for g in range(4)], 1)
@@ -39,12 +39,12 @@ def test_rows_and_group_sums_match_plain_gathers_with_their_gradients():
 def test_gradient_through_the_rows_alone_and_gradcheck():
     verts, group, weight, index = _case(torch.float64)
     points = vertex_major(verts).requires_grad_(True)
-    _, rows = take_rows(points, group, weight, 4, index)
+    _, rows = take_rows(points, PointGroups(group, weight, 4), index)
     (grad,) = torch.autograd.grad(rows[1].sum(), points)
     assert grad[39].eq(1).all() and grad[:39].eq(0).all()
 
     def f(p):
-        sums, rs = take_rows(p, group, weight, 4, index)
+        sums, rs = take_rows(p, PointGroups(group, weight, 4), index)
         return sums, *rs
 
     assert torch.autograd.gradcheck(f, (points,))

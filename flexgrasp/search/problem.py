@@ -26,7 +26,7 @@ from flexgrasp.config import Config
 from flexgrasp.geometry.rotations import as_rotmat, axis_rotation
 from flexgrasp.geometry.sampling import farthest_point_sampling
 from flexgrasp.geometry.sdf import ExactSDF, SDFGrid
-from flexgrasp.geometry.vertex_major import take_rows, vertex_major
+from flexgrasp.geometry.vertex_major import PointGroups, take_rows, vertex_major
 from flexgrasp.models import BodyModel, load_body_model
 from flexgrasp.models.base import SEGMENTS
 from flexgrasp.models.mirror import mirror_permutation, mirror_points, mirror_rotmat
@@ -450,7 +450,9 @@ class GraspProblem:
         self.centroid_groups = {}
         for full, segment_of in ((True, sk.segment_of_vertex), (False, sk.segment_of_vertex[ids])):
             weight, segment = segment_average(segment_of).float().max(0)
-            self.centroid_groups[full] = (segment.to(self.device), weight.to(self.device))
+            self.centroid_groups[full] = PointGroups(
+                segment.to(self.device), weight.to(self.device), len(SEGMENTS)
+            )
         # what may touch the floor: feet, shins and knees, and the seat (the trunk below the
         # hips); not the thighs, arms and head
         legs = [SEGMENTS.index(f"{p}.{s}") for p in ("foot", "shank") for s in "LR"]
@@ -555,8 +557,7 @@ class GraspProblem:
         """The rows the losses read of vertex-major bodies ``verts`` (V, B, 3): all
         vertices (``full``) or the search's subset."""
         sets = self._row_sets[full]
-        segment, weight = self.centroid_groups[full]
-        centres, taken = take_rows(verts, segment, weight, len(SEGMENTS), list(sets.values()))
+        centres, taken = take_rows(verts, self.centroid_groups[full], list(sets.values()))
         got = dict(zip(sets, taken, strict=True))
         bv = {name: rows.transpose(0, 1) for name, rows in got.items()}
         spheres = None
