@@ -110,9 +110,12 @@ def flex_search_joint(
     that problem's share of the kept (maybe none)."""
     s = problems[0].cfg.search
     tracks = [_track(p, None if starts is None else starts[i]) for i, p in enumerate(problems)]
+    # fused: one kernel per parameter (0.1-0.2 against ~0.6 ms a step on the CPU, where each
+    # of Adam's ~10 element-wise ops per parameter is dispatched on its own)
     opt = torch.optim.Adam(
         [{"params": [t.z], "lr": s.lr_z} for t in tracks]
-        + [{"params": list(t.net.parameters()), "lr": s.lr_mlp} for t in tracks]
+        + [{"params": list(t.net.parameters()), "lr": s.lr_mlp} for t in tracks],
+        fused=True,
     )
     prune = sorted(set(s.prune_iters))
     # the pruning stops at this many; finish_joint keeps the best search.keep at the end
