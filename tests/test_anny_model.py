@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import roma
 import torch
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -47,6 +48,18 @@ def test_global_orient_and_transl(anny_body):
     expected = torch.stack([-v0[:, 1] + 1.0, v0[:, 0] + 2.0, v0[:, 2] + 3.0], -1)
     assert torch.allclose(v1, expected, atol=1e-5)
     assert torch.allclose(moved.vertices[1], base.vertices[1])
+    # a posed body under any placement: vertices, joints and bone frames are R x + t of the
+    # unplaced ones (the placement's rotation enters the chain at its root)
+    gen = torch.Generator().manual_seed(3)
+    pose = 0.3 * torch.randn(3, anny_body.num_body_joints, 3, generator=gen)
+    orient, transl = torch.randn(3, 3, generator=gen), torch.randn(3, 3, generator=gen)
+    base, moved = anny_body(pose), anny_body(pose, orient, transl)
+    R = roma.rotvec_to_rotmat(orient)
+    expected = base.vertices @ R.transpose(1, 2) + transl[:, None]
+    assert torch.allclose(moved.vertices, expected, atol=2e-5)
+    joints = base.joints @ R.transpose(1, 2) + transl[:, None]
+    assert torch.allclose(moved.joints, joints, atol=2e-5)
+    assert torch.allclose(moved.joint_frames, R[:, None] @ base.joint_frames, atol=2e-5)
 
 
 def test_gradients_flow_to_all_inputs(anny_body):

@@ -178,6 +178,7 @@ class _AnnyLayer(torch.nn.Module):
         self.base_mesh_vertex_indices = model.base_mesh_vertex_indices.cpu().numpy()
         self._bake_kinematics()
         self._gather_cache: dict[tuple[int, ...], torch.Tensor] = {}
+        self._root_index = torch.zeros(1, dtype=torch.long)
         self._skin_cache: dict[tuple[int, ...] | None, tuple[torch.Tensor, _SkinningMatrix]] = {}
 
     def _apply(self, fn, *args, **kwargs):  # a move to another device empties the caches
@@ -282,14 +283,32 @@ class _AnnyLayer(torch.nn.Module):
         batch: int,
         vertex_ids=None,
         world=None,
+        placement: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """rotations: {bone indices (n,) -> (B, n, 3, 3)}. Returns vertices (B, K, 3), posed
         bone rotations (B, bones, 3, 3) and bone heads (B, bones, 3), in the model frame (root
-        at the origin), or in the world when ``world(rotations, heads)`` gives the rigid
-        placement (R (B, 3, 3), t (B, 3)): x -> R x + t. The placement moves the bones before
-        skinning (the skin weights sum to one), which saves a pass over the vertices."""
+        at the origin), or in the world when ``world(rotations, heads)`` or, known before
+        the chain, ``placement`` gives the rigid placement (R (B, 3, 3), t (B, 3)): x -> R x +
+        t. The placement moves the bones before skinning (the skin weights sum to one), which
+        saves a pass over the vertices. ``placement``'s R enters the chain at the root, whose
+        head is the origin: every bone's rotation becomes R W_b and its head R h_b, one 3x3
+        product per body instead of one per bone (100 bones, 500 bodies: ~2.5 ms a step)."""
+        if placement is not None:
+            rotations = dict(rotations or {})
+            root = [k for k in rotations if bool((k == 0).any())]
+            if root:  # the root is driven: R before its own rotation
+                idx = root[0]
+                at = int(torch.nonzero(idx == 0)[0, 0])
+                r = rotations[idx].clone()
+                r[:, at] = placement[0].to(r) @ r[:, at]
+                rotations[idx] = r
+            else:
+                root_idx = self._root_index.to(placement[0].device)
+                rotations[root_idx] = placement[0][:, None].to(self.rest_vertices.dtype)
         pr, pt = self.kinematics(self._local_rotations(rotations, batch))
-        if world is not None:
+        if placement is not None:
+            pt = pt + placement[1].to(pt)[:, None]
+        elif world is not None:
             R, t = world(pr, pt)
             pr = R[:, None] @ pr
             pt = pt @ R.transpose(1, 2) + t[:, None]
@@ -433,16 +452,14 @@ class AnnyBody(BodyModel):
             rot[self._hand_idx] = as_rotmat(right_hand_pose, 3)
         if left_hand_pose is not None:
             rot[self._left_hand_idx] = as_rotmat(left_hand_pose, 3)
-        world = None
-        if global_orient is not None or transl is not None:
-
-            def world(pr, pt):  # the root sits at the origin: rotate about it, then shift
-                eye = torch.eye(3, dtype=pr.dtype, device=pr.device).expand(batch, 3, 3)
-                R = eye if global_orient is None else as_rotmat(global_orient, 2).to(pr)
-                t = pt.new_zeros(batch, 3) if transl is None else transl.to(pt)
-                return R, t
-
-        verts, frames, joints = self.layer.pose(rot, batch, vertex_ids, world=world)
+        placement = None
+        if global_orient is not None or transl is not None:  # about the root, at the origin
+            dt, dev = self.layer.rest_vertices.dtype, self.layer.rest_vertices.device
+            eye = torch.eye(3, dtype=dt, device=dev).expand(batch, 3, 3)
+            R = eye if global_orient is None else as_rotmat(global_orient, 2).to(dt)
+            t = torch.zeros(batch, 3, dtype=dt, device=dev) if transl is None else transl.to(dt)
+            placement = (R, t)
+        verts, frames, joints = self.layer.pose(rot, batch, vertex_ids, placement=placement)
         return ModelOutput(vertices=verts, joints=joints, joint_frames=frames)
 
     def right_wrist_frame(self, output: ModelOutput):
