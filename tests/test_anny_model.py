@@ -192,3 +192,19 @@ def test_sparse_skinning_matches_dense(anny_body):
     assert torch.allclose(out[0][0], out[1][0], atol=1e-5)
     # the gradient sums over thousands of vertices: float32 orders of summation differ
     assert torch.allclose(out[0][1], out[1][1], rtol=1e-4, atol=1e-3)
+
+
+def test_posed_body_matches_anny_s_own_forward(anny_body):
+    """The baked layer (fused chain, rest frames folded into the skinning matrix) poses the
+    body as the anny package itself does."""
+    from flexgrasp.models.anny_model import MEAN_ADULT_PHENOTYPE, _load_anny
+
+    model = _load_anny("anny", "anny")
+    gen = torch.Generator().manual_seed(0)
+    pose = 0.4 * torch.randn(2, anny_body.num_body_joints, 3, generator=gen)
+    frames = torch.eye(4).repeat(2, len(anny_body.layer.bone_labels), 1, 1)
+    frames[:, anny_body._body_idx, :3, :3] = roma.rotvec_to_rotmat(pose)
+    with torch.no_grad():
+        ref = model(pose_parameters=frames, phenotype_kwargs=dict(MEAN_ADULT_PHENOTYPE))
+    ours = anny_body(pose).vertices
+    assert (ref["vertices"] - ours).norm(dim=-1).max() < 1e-5  # metres

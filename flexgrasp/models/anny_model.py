@@ -313,12 +313,9 @@ class _AnnyLayer(torch.nn.Module):
             pr = R[:, None] @ pr
             pt = pt @ R.transpose(1, 2) + t[:, None]
         used, g = self._skinning_matrix(vertex_ids)
-        # skinning transforms T_c = W_c P_c^-1 of the bones that move these vertices
-        rest_r, rest_t = self.rest_bone_poses[:, :3, :3], self.rest_bone_poses[:, :3, 3]
-        pr_u, pt_u = pr.index_select(1, used), pt.index_select(1, used)
-        tr = pr_u @ rest_r[used].transpose(1, 2)
-        tt = pt_u - (tr @ rest_t[used][None, :, :, None])[..., 0]
-        top = torch.cat([tr, tt[..., None]], -1)  # (B, used bones, 3, 4)
+        # the posed frames [W_c | t_c] of the bones that move these vertices: G holds each
+        # vertex in its bones' rest frames, so the rest poses' inverse is in the constant
+        top = torch.cat([pr.index_select(1, used), pt.index_select(1, used)[..., None]], -1)
         t = top.permute(1, 3, 0, 2).reshape(4 * len(used), batch * 3)
         verts = g.matmul(t).reshape(len(g), batch, 3).transpose(0, 1)
         return verts, pr, pt
@@ -337,11 +334,16 @@ class _AnnyLayer(torch.nn.Module):
             ids = ids.to(dev)
             weights, rest = weights[ids], rest[ids]
         used = torch.nonzero(weights.sum(0) > 0).squeeze(1)
-        # v_k = sum_j w_kj T_j [r_k; 1] = G_k . T with G[k, (j, c)] = w_kj [r_k; 1]_c: one GEMM
-        # (K, 4 bones) @ (4 bones, B * 3) whose output is the vertices themselves (blending
-        # the (B, K, 3, 4) transforms first moved ~12x more memory)
-        rest_h = torch.cat([rest, torch.ones_like(rest[:, :1])], 1)  # (K, 4)
-        g = (weights[:, used, None] * rest_h[:, None, :]).reshape(len(rest), 4 * len(used))
+        # v_k = sum_j w_kj W_j P_j^-1 [r_k; 1] = G_k . T with G[k, (j, c)] = w_kj [l_kj; 1]_c,
+        # l_kj = P_j^-1 r_k the vertex in bone j's rest frame and T the posed frames [W_j |
+        # t_j]: one GEMM (K, 4 bones) @ (4 bones, B * 3) whose output is the vertices
+        # themselves (blending the (B, K, 3, 4) transforms first moved ~12x more memory; the
+        # rest poses' inverse taken here saves two 3x3 products per bone and body)
+        rest_r = self.rest_bone_poses[used, :3, :3].double()
+        rest_t = self.rest_bone_poses[used, :3, 3].double()
+        local = torch.einsum("uji,kuj->kui", rest_r, rest.double()[:, None] - rest_t[None])
+        local_h = torch.cat([local, torch.ones_like(local[..., :1])], -1).to(rest.dtype)
+        g = (weights[:, used, None] * local_h).reshape(len(rest), 4 * len(used))
         if len(self._skin_cache) > 16:  # a few subsets are in use at a time
             self._skin_cache.clear()
         self._skin_cache[key] = (used, _SkinningMatrix(g))
