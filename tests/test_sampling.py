@@ -5,7 +5,9 @@ from flexgrasp.geometry.sampling import farthest_point_sampling, fibonacci_spher
 
 
 def _reference_fps(points: np.ndarray, count: int) -> np.ndarray:
-    """The definition, one (N, 3) pass a step."""
+    """The definition, one (N, 3) pass a step, in float64 (in float32 its near-ties break
+    otherwise)."""
+    points = np.asarray(points, dtype=np.float64)
     chosen = [0]
     dist = np.linalg.norm(points - points[0], axis=1)
     for _ in range(1, count):
