@@ -1,7 +1,8 @@
 """Rotation helpers shared by the models, priors, search and training (radians, right-handed,
-matrices act on column vectors). roma does the conversions; what is here is only what roma
-does not name: the layouts of the 6D representations, rotations about a world axis, the
-heading of a rotation, and frames built around an approach direction.
+matrices act on column vectors). roma does the conversions; what is here is what roma
+does not name (the layouts of the 6D representations, rotations about a world axis, the
+heading of a rotation, frames built around an approach direction) and the one conversion
+the search runs at every step, axis-angle to matrix, as a single autograd node.
 """
 
 from __future__ import annotations
@@ -9,12 +10,87 @@ from __future__ import annotations
 import roma
 import torch
 
+# below this angle (radians) the Rodrigues coefficients come from their series, whose
+# next terms are below float32's resolution there (the closed forms lose digits to cancellation)
+_SERIES_RAD = 0.1
+
+
+def _rodrigues_coefficients(theta: torch.Tensor):
+    """(N,) angles -> cos, a = sin t / t, b = (1 - cos t) / t^2, and the derivatives
+    da = a'(t) / t, db = b'(t) / t (the gradient's coefficients), each (N,)."""
+    t2 = theta * theta
+    small = theta < _SERIES_RAD
+    safe = torch.where(small, torch.ones_like(theta), theta)
+    sin, cos = torch.sin(theta), torch.cos(theta)
+    s2 = safe * safe
+    t4 = t2 * t2
+    a = torch.where(small, 1 - t2 / 6 + t4 / 120, sin / safe)
+    b = torch.where(small, 0.5 - t2 / 24 + t4 / 720, (1 - cos) / s2)
+    da = torch.where(small, -1 / 3 + t2 / 30 - t4 / 840, (safe * cos - sin) / (s2 * safe))
+    db_closed = (safe * sin - 2 * (1 - cos)) / (s2 * s2)
+    db = torch.where(small, -1 / 12 + t2 / 180 - t4 / 6720, db_closed)
+    return cos, a, b, da, db
+
+
+def _cross_matrix(w: torch.Tensor) -> torch.Tensor:
+    """(N, 3) -> (N, 3, 3) [w]x, the matrix of x -> w x x."""
+    x, y, z = w.unbind(-1)
+    zero = torch.zeros_like(x)
+    return torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], -1).reshape(-1, 3, 3)
+
+
+def _skew_part(m: torch.Tensor) -> torch.Tensor:
+    """(N, 3, 3) -> (N, 3) the contractions <M, [e_k]x>: (M21 - M12, M02 - M20, M10 - M01)."""
+    f = m.reshape(-1, 9)
+    return f[:, [7, 2, 3]] - f[:, [5, 6, 1]]
+
+
+class _Rodrigues(torch.autograd.Function):
+    """R = cos t I + a [v]x + b v v^T (t = |v|) for rotation vectors v (N, 3), with the
+    gradient in closed form: one node in the autograd graph where the formula written out in
+    torch operations is ~20 forward and ~30 backward nodes, a fixed cost of every search step
+    (the search converts the body's joints, the approach and the fingers at each). Element-wise
+    throughout: batched 3x3 products of a few hundred matrices are slow on two threads."""
+
+    @staticmethod
+    def forward(ctx, v: torch.Tensor) -> torch.Tensor:
+        theta = torch.linalg.vector_norm(v, dim=-1)
+        cos, a, b, da, db = _rodrigues_coefficients(theta)
+        r = (b[:, None] * v)[:, :, None] * v[:, None, :] + _cross_matrix(a[:, None] * v)
+        r.diagonal(dim1=-2, dim2=-1).add_(cos[:, None])
+        ctx.save_for_backward(v, theta, a, b, da, db)
+        return r
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        # dR/dv_i = da v_i [v]x + a [e_i]x + db v_i [v]x^2 + b ([e_i]x [v]x + [v]x [e_i]x),
+        # with [v]x^2 = v v^T - t^2 I, contracted with G = dL/dR term by term; the last is
+        # <G [v]x^T + [v]x^T G, [e_i]x>, where [v]x^T G = -[v]x G crosses G's columns with v
+        # and G [v]x^T = -G [v]x crosses v with its rows
+        v, theta, a, b, da, db = ctx.saved_tensors
+        s = _skew_part(grad)
+        m = torch.linalg.cross(v[:, None, :].expand_as(grad), grad, dim=2)
+        m = m - torch.linalg.cross(v[:, :, None].expand_as(grad), grad, dim=1)
+        trace = grad.diagonal(dim1=-2, dim2=-1).sum(-1)
+        vgv = (v[:, :, None] * grad * v[:, None, :]).sum((1, 2))
+        radial = da * (s * v).sum(-1) + db * (vgv - theta * theta * trace)
+        return radial[:, None] * v + a[:, None] * s + b[:, None] * _skew_part(m)
+
+
+def rotvec_to_rotmat(rotvec: torch.Tensor) -> torch.Tensor:
+    """(..., 3) rotation vectors (radians) -> (..., 3, 3) rotation matrices, as
+    ``roma.rotvec_to_rotmat`` (to float32 rounding), as one autograd node."""
+    if rotvec.dim() == 2:  # no reshapes, no view nodes
+        return _Rodrigues.apply(rotvec)
+    flat = rotvec.reshape(-1, 3)
+    return _Rodrigues.apply(flat).reshape(*rotvec.shape[:-1], 3, 3)
+
 
 def as_rotmat(rot: torch.Tensor, rotvec_ndim: int) -> torch.Tensor:
     """Axis-angle (ndim == rotvec_ndim, last dim 3) or rotation matrices (one more dim,
     last two 3x3) -> rotation matrices. The explicit ndim resolves the (3, 3) ambiguity."""
     if rot.dim() == rotvec_ndim and rot.shape[-1] == 3:
-        return roma.rotvec_to_rotmat(rot)
+        return rotvec_to_rotmat(rot)
     if rot.dim() == rotvec_ndim + 1 and rot.shape[-2:] == (3, 3):
         return rot
     raise ValueError(
@@ -74,5 +150,6 @@ __all__ = [
     "axis_rotation",
     "rot6d_to_rotmat",
     "rotmat_to_rot6d",
+    "rotvec_to_rotmat",
     "yaw_of",
 ]

@@ -76,11 +76,11 @@ def reach_grasp(problem: GraspProblem, c: Candidates, ev: Evaluation) -> torch.T
     s, body = problem.cfg.search, problem.body
     arm = problem.reach_joints
     pose0 = ev.body_pose.detach()
-    fingers = roma.rotvec_to_rotmat(ev.hand_pose.detach())
+    fingers = ev.hand_rotmat.detach()
     grasp_hand = ev.grasp_vertices.detach()[:, problem.hand_model_ids]
     left_fingers = left_hand = None
     if problem.two_handed:  # both arms onto their grasps
-        left_fingers = roma.rotvec_to_rotmat(ev.left_hand_pose.detach())
+        left_fingers = ev.left_hand_rotmat.detach()
         left_hand = ev.left_grasp_vertices.detach()[:, problem.hand_model_ids]
     offset = torch.zeros(len(pose0), len(arm), 3, device=pose0.device, requires_grad=True)
     opt = torch.optim.Adam([offset], lr=s.reach_lr)
@@ -221,10 +221,10 @@ def _close_body_fingers(problem: GraspProblem, ev: Evaluation, left: bool = Fals
     """:func:`close_fingers` for the bodies evaluated in full as ``ev``, at their own wrists
     (left: the left hand of a two-handed grasp, as the mirrored hand model)."""
     body = problem.body
-    fingers = roma.rotvec_to_rotmat(ev.hand_pose.detach())
+    fingers = ev.hand_rotmat.detach()
     left_fingers = None
-    if ev.left_hand_pose is not None:
-        left_fingers = roma.rotvec_to_rotmat(ev.left_hand_pose.detach())
+    if ev.left_hand_rotmat is not None:
+        left_fingers = ev.left_hand_rotmat.detach()
     with torch.no_grad():
         out = body(
             ev.body_pose,

@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass, fields
 
 import numpy as np
+import roma
 import torch
 from scipy.spatial import cKDTree
 
@@ -186,6 +187,11 @@ class Finish:
     left_fingers: torch.Tensor | None = None
 
 
+def _finger_rotmats(grasp: Grasp) -> torch.Tensor:
+    """(B, Jh, 3, 3) a grasp's finger rotations, whichever form its prior gave."""
+    return grasp.hand_rotmat if grasp.hand_rotmat is not None else as_rotmat(grasp.hand_pose, 3)
+
+
 @dataclass
 class Evaluation:
     """Losses (B,) per term and in total, with what they were computed from."""
@@ -195,18 +201,31 @@ class Evaluation:
     body_pose: torch.Tensor  # (B, Jb, 3)
     global_orient: torch.Tensor  # (B, 3, 3)
     transl: torch.Tensor  # (B, 3)
-    hand_pose: torch.Tensor  # (B, Jh, 3)
+    hand_rotmat: torch.Tensor  # (B, Jh, 3, 3) the fingers
     grasp_orient: torch.Tensor  # (B, 3, 3) wrist of the grasp prior's hand
     grasp_transl: torch.Tensor  # (B, 3)
     grasp_vertices: torch.Tensor  # (B, Vh, 3) the grasp prior's hand (Vh: the search subset)
     vertices: torch.Tensor | None = None  # (B, V, 3) all body vertices, on full evaluations
     joints: torch.Tensor | None = None  # (B, J, 3) world joints, on full evaluations
-    #: the left hand's grasp (two-handed problems): fingers (B, Jh, 3) in the mirror-image
+    #: the left hand's grasp (two-handed problems): fingers (B, Jh, 3, 3) in the mirror-image
     #: joints (``BodyModel.left_hand_pose``), wrist (B, 3, 3), (B, 3), its hand's vertices
-    left_hand_pose: torch.Tensor | None = None
+    left_hand_rotmat: torch.Tensor | None = None
     left_grasp_orient: torch.Tensor | None = None
     left_grasp_transl: torch.Tensor | None = None
     left_grasp_vertices: torch.Tensor | None = None
+
+    # axis-angle only when read (results, exports): the conversion's ~70 operations
+    # were a fixed cost of every search step
+    @functools.cached_property
+    def hand_pose(self) -> torch.Tensor:
+        """(B, Jh, 3) the fingers, axis-angle (radians)."""
+        return roma.rotmat_to_rotvec(self.hand_rotmat)
+
+    @functools.cached_property
+    def left_hand_pose(self) -> torch.Tensor | None:
+        """(B, Jh, 3) the left hand's fingers, axis-angle, or None (one hand)."""
+        r = self.left_hand_rotmat
+        return None if r is None else roma.rotmat_to_rotvec(r)
 
 
 @dataclass
@@ -752,13 +771,13 @@ class GraspProblem:
             body_pose=pose,
             global_orient=orient,
             transl=transl,
-            hand_pose=grasp.hand_pose,
+            hand_rotmat=_finger_rotmats(grasp),
             grasp_orient=grasp.global_orient,
             grasp_transl=grasp.transl,
             grasp_vertices=grasp.vertices,
             vertices=verts.transpose(0, 1).contiguous() if full else None,
             joints=joints if full else None,
-            left_hand_pose=None if left is None else left.hand_pose,
+            left_hand_rotmat=None if left is None else _finger_rotmats(left),
             left_grasp_orient=None if left is None else left.global_orient,
             left_grasp_transl=None if left is None else left.transl,
             left_grasp_vertices=None if left is None else left.vertices,
