@@ -138,7 +138,7 @@ def flex_search_joint(
                     offset += size
             refine = s.grasp_refine_iters if it >= s.grasp_refine_from_iter else 0
             opt.zero_grad(set_to_none=True)
-            sums = {k: 0.0 for k in LOSS_TERMS}
+            sums = None  # (terms,) the progress row's sums: one stack a step, not one per term
             count = 0
             for t in tracks:
                 if not len(t.last):
@@ -150,14 +150,15 @@ def flex_search_joint(
                 ev.total[finite].sum().backward()
                 t.last = finite_or_inf(ev.total.detach())
                 count += int(finite.sum())
-                for k in LOSS_TERMS:
-                    sums[k] = sums[k] + ev.terms[k].detach()[finite].sum()
+                terms = torch.stack([ev.terms[k].detach() for k in LOSS_TERMS], 1)[finite].sum(0)
+                sums = terms if sums is None else sums + terms
             for group in opt.param_groups:
                 for p in group["params"]:
                     if p.grad is not None:
                         p.grad.nan_to_num_(0.0, 0.0, 0.0)
             opt.step()
-            means = {k: v / count if count else math.nan for k, v in sums.items()}
+            values = (sums / count).tolist() if count else [math.nan] * len(LOSS_TERMS)
+            means = dict(zip(LOSS_TERMS, values, strict=True))
             report(history, progress, it, torch.cat([t.last for t in tracks]), means)
     except KeyboardInterrupt:
         interrupted = True

@@ -764,7 +764,9 @@ class GraspProblem:
             "grasp_obstacle": grasp_obstacle,
             "obstacle_spheres": spheres,
         }
-        total = sum(self.weights[k] * terms[k] for k in LOSS_TERMS)
+        # one weighted sum, (B, T) @ (T,): two autograd nodes where term by term took 28
+        stacked = torch.stack([terms[k] for k in LOSS_TERMS], 1)
+        total = stacked @ stacked.new_tensor([self.weights[k] for k in LOSS_TERMS])
         return Evaluation(
             total=total,
             terms=terms,
