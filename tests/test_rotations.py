@@ -34,3 +34,18 @@ def test_rotvec_to_rotmat_in_float32_is_one_node_with_roma_s_gradient():
     assert (v.grad.double() - ref.grad).abs().max() < 1e-5
     rot = rotvec_to_rotmat(torch.tensor([0.0, 0.0, math.pi / 2]))
     assert torch.allclose(rot @ torch.tensor([1.0, 0, 0]), torch.tensor([0.0, 1, 0]), atol=1e-6)
+
+
+def test_rotation_zyx_is_the_product_of_the_axis_rotations_with_an_exact_gradient():
+    from flexgrasp.geometry.rotations import axis_rotation, rotation_zyx
+
+    gen = torch.Generator().manual_seed(0)
+    z, y, x = (2 * torch.randn(16, dtype=torch.float64, generator=gen) for _ in range(3))
+    ref = axis_rotation(z, 2) @ axis_rotation(y, 1) @ axis_rotation(x, 0)
+    assert torch.allclose(rotation_zyx(z, y, x), ref, atol=1e-15)
+    angles = tuple(a[:6].clone().requires_grad_(True) for a in (z, y, x))
+    assert torch.autograd.gradcheck(rotation_zyx, angles)
+    zero = torch.zeros(5, dtype=torch.float64)  # no yaw: Ry Rx exactly
+    ry_rx = axis_rotation(y[:5], 1) @ axis_rotation(x[:5], 0)
+    assert torch.equal(rotation_zyx(zero, y[:5], x[:5]), ry_rx)
+    assert rotation_zyx(z[0], y[0], x[:4]).shape == (4, 3, 3)  # broadcast

@@ -125,6 +125,60 @@ def axis_rotation(angle: torch.Tensor, axis: int) -> torch.Tensor:
     return torch.stack([torch.stack(r, -1) for r in rows], -2)
 
 
+class _RotationZYX(torch.autograd.Function):
+    """Rz(z) Ry(y) Rx(x) from (B,) angles, written out entry by entry, with its gradient in
+    closed form: one autograd node where three :func:`axis_rotation` and two products are
+    ~25 forward and ~25 backward nodes (the search orients every body this way each step)."""
+
+    @staticmethod
+    def _matrix(cz, sz, cy, sy, cx, sx) -> torch.Tensor:
+        return torch.stack(
+            [
+                cz * cy,
+                cz * sy * sx - sz * cx,
+                cz * sy * cx + sz * sx,
+                sz * cy,
+                sz * sy * sx + cz * cx,
+                sz * sy * cx - cz * sx,
+                -sy,
+                cy * sx,
+                cy * cx,
+            ],
+            -1,
+        ).reshape(*cz.shape, 3, 3)
+
+    @staticmethod
+    def forward(ctx, z: torch.Tensor, y: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        trig = (torch.cos(z), torch.sin(z), torch.cos(y), torch.sin(y), torch.cos(x), torch.sin(x))
+        ctx.save_for_backward(*trig)
+        return _RotationZYX._matrix(*trig)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        cz, sz, cy, sy, cx, sx = ctx.saved_tensors
+        m = _RotationZYX._matrix
+        # d/dt of (cos t, sin t) is (-sin t, cos t): each angle's derivative is the product
+        # with that factor's entries swapped in, less what the factor's constant 1 adds
+        # there (Rz's: the last row; Ry's: Rz e1 (Rx^T e1)^T; Rx's: the first column)
+        dz = m(-sz, cz, cy, sy, cx, sx)
+        dz[..., 2, :] = 0
+        zero = torch.zeros_like(cz)
+        rz_col = torch.stack([-sz, cz, zero], -1)
+        rx_row = torch.stack([zero, cx, -sx], -1)
+        dy = m(cz, sz, -sy, cy, cx, sx) - rz_col[..., :, None] * rx_row[..., None, :]
+        dx = m(cz, sz, cy, sy, -sx, cx)
+        dx[..., 0] = 0
+        return tuple((grad * d).sum((-2, -1)) for d in (dz, dy, dx))
+
+
+def rotation_zyx(z: torch.Tensor, y: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """(B,) radians about the world's z, y and x -> (B, 3, 3) Rz(z) Ry(y) Rx(x), as one
+    autograd node (the angles broadcast against each other)."""
+    if not z.shape == y.shape == x.shape:
+        z, y, x = torch.broadcast_tensors(z, y, x)
+    return _RotationZYX.apply(z, y, x)
+
+
 def yaw_of(rot: torch.Tensor) -> torch.Tensor:
     """(B, 3, 3) -> (B,) the heading (radians about z) of each rotation."""
     return torch.atan2(rot[:, 1, 0] - rot[:, 0, 1], rot[:, 0, 0] + rot[:, 1, 1])
@@ -150,6 +204,7 @@ __all__ = [
     "axis_rotation",
     "rot6d_to_rotmat",
     "rotmat_to_rot6d",
+    "rotation_zyx",
     "rotvec_to_rotmat",
     "yaw_of",
 ]

@@ -14,7 +14,7 @@ import numpy as np
 import roma
 import torch
 
-from flexgrasp.geometry.rotations import axis_rotation
+from flexgrasp.geometry.rotations import rotation_zyx
 
 
 class PosePrior(ABC, torch.nn.Module):
@@ -64,8 +64,7 @@ def ground_orientation(
     pitch: torch.Tensor, roll: torch.Tensor, yaw: torch.Tensor | None = None
 ) -> torch.Tensor:
     """Global body orientation (B, 3, 3) = Rz(yaw) Ry(roll) Rx(pitch); radians."""
-    rot = axis_rotation(roll, 1) @ axis_rotation(pitch, 0)
-    return rot if yaw is None else axis_rotation(yaw, 2) @ rot
+    return rotation_zyx(torch.zeros_like(pitch) if yaw is None else yaw, roll, pitch)
 
 
 def pitch_roll_from_up(up_body: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
