@@ -15,21 +15,22 @@ import torch
 _SERIES_RAD = 0.1
 
 
-def _rodrigues_coefficients(theta: torch.Tensor):
-    """(N,) angles -> cos, a = sin t / t, b = (1 - cos t) / t^2, and the derivatives
-    da = a'(t) / t, db = b'(t) / t (the gradient's coefficients), each (N,)."""
+def _rodrigues_coefficients(theta: torch.Tensor, derivatives: bool = False):
+    """(N,) angles -> cos, a = sin t / t and b = (1 - cos t) / t^2; with ``derivatives``
+    instead da = a'(t) / t and db = b'(t) / t, the gradient's coefficients; each (N,)."""
     t2 = theta * theta
+    t4 = t2 * t2
     small = theta < _SERIES_RAD
     safe = torch.where(small, torch.ones_like(theta), theta)
     sin, cos = torch.sin(theta), torch.cos(theta)
     s2 = safe * safe
-    t4 = t2 * t2
+    if derivatives:
+        da = torch.where(small, -1 / 3 + t2 / 30 - t4 / 840, (safe * cos - sin) / (s2 * safe))
+        db_closed = (safe * sin - 2 * (1 - cos)) / (s2 * s2)
+        return da, torch.where(small, -1 / 12 + t2 / 180 - t4 / 6720, db_closed)
     a = torch.where(small, 1 - t2 / 6 + t4 / 120, sin / safe)
     b = torch.where(small, 0.5 - t2 / 24 + t4 / 720, (1 - cos) / s2)
-    da = torch.where(small, -1 / 3 + t2 / 30 - t4 / 840, (safe * cos - sin) / (s2 * safe))
-    db_closed = (safe * sin - 2 * (1 - cos)) / (s2 * s2)
-    db = torch.where(small, -1 / 12 + t2 / 180 - t4 / 6720, db_closed)
-    return cos, a, b, da, db
+    return cos, a, b
 
 
 def _cross_matrix(w: torch.Tensor) -> torch.Tensor:
@@ -55,10 +56,10 @@ class _Rodrigues(torch.autograd.Function):
     @staticmethod
     def forward(ctx, v: torch.Tensor) -> torch.Tensor:
         theta = torch.linalg.vector_norm(v, dim=-1)
-        cos, a, b, da, db = _rodrigues_coefficients(theta)
+        cos, a, b = _rodrigues_coefficients(theta)
         r = (b[:, None] * v)[:, :, None] * v[:, None, :] + _cross_matrix(a[:, None] * v)
         r.diagonal(dim1=-2, dim2=-1).add_(cos[:, None])
-        ctx.save_for_backward(v, theta, a, b, da, db)
+        ctx.save_for_backward(v, theta, a, b)
         return r
 
     @staticmethod
@@ -67,7 +68,8 @@ class _Rodrigues(torch.autograd.Function):
         # with [v]x^2 = v v^T - t^2 I, contracted with G = dL/dR term by term; the last is
         # <G [v]x^T + [v]x^T G, [e_i]x>, where [v]x^T G = -[v]x G crosses G's columns with v
         # and G [v]x^T = -G [v]x crosses v with its rows
-        v, theta, a, b, da, db = ctx.saved_tensors
+        v, theta, a, b = ctx.saved_tensors
+        da, db = _rodrigues_coefficients(theta, derivatives=True)
         s = _skew_part(grad)
         m = torch.linalg.cross(v[:, None, :].expand_as(grad), grad, dim=2)
         m = m - torch.linalg.cross(v[:, :, None].expand_as(grad), grad, dim=1)

@@ -14,7 +14,7 @@ import numpy as np
 import roma
 import torch
 
-from flexgrasp.geometry.rotations import rotation_zyx
+from flexgrasp.geometry.rotations import rotation_zyx, rotvec_to_rotmat
 
 
 class PosePrior(ABC, torch.nn.Module):
@@ -79,12 +79,12 @@ def pitch_roll_from_up(up_body: torch.Tensor) -> tuple[torch.Tensor, torch.Tenso
 class Grasp:
     """A right-hand grasp in the object's frame (metres, radians).
 
-    hand_pose: (B, Jh, 3) finger joints, axis-angle in the hand model's joint frames (derived
-    from ``hand_rotmat`` on first use when not given: the search reads matrices only);
+    hand_pose: (B, Jh, 3) finger joints, axis-angle in the hand model's joint frames;
     global_orient: (B, 3, 3) world rotation of the hand's wrist frame;
     transl: (B, 3) wrist joint position; vertices: (B, Vh, 3) hand vertices;
-    hand_rotmat: (B, Jh, 3, 3) the finger rotations as matrices, where the prior has them
-    (models take them as they are: cheaper and smoother to differentiate than axis-angle).
+    hand_rotmat: (B, Jh, 3, 3) the finger rotations as matrices (models take them as they
+    are: cheaper and smoother to differentiate than axis-angle). A prior gives either form;
+    the other is derived from it on first use (the search reads matrices only).
     """
 
     def __init__(
@@ -98,13 +98,19 @@ class Grasp:
         if hand_pose is None and hand_rotmat is None:
             raise ValueError("a Grasp needs hand_pose or hand_rotmat")
         self.global_orient, self.transl, self.vertices = global_orient, transl, vertices
-        self.hand_rotmat, self._hand_pose = hand_rotmat, hand_pose
+        self._hand_rotmat, self._hand_pose = hand_rotmat, hand_pose
 
     @property
     def hand_pose(self) -> torch.Tensor:
         if self._hand_pose is None:
-            self._hand_pose = roma.rotmat_to_rotvec(self.hand_rotmat)
+            self._hand_pose = roma.rotmat_to_rotvec(self._hand_rotmat)
         return self._hand_pose
+
+    @property
+    def hand_rotmat(self) -> torch.Tensor:
+        if self._hand_rotmat is None:
+            self._hand_rotmat = rotvec_to_rotmat(self._hand_pose)
+        return self._hand_rotmat
 
 
 class GraspPrior(ABC, torch.nn.Module):

@@ -51,10 +51,9 @@ class MirroredGraspPrior(GraspPrior):
             vertex_ids=vertex_ids,
             refine_iters=refine_iters,
         )
-        fingers = g.hand_rotmat if g.hand_rotmat is not None else as_rotmat(g.hand_pose, 3)
         return Grasp(
             global_orient=mirror_rotmat(g.global_orient),
             transl=mirror_points(g.transl),
             vertices=mirror_points(g.vertices),
-            hand_rotmat=mirror_rotmat(fingers),
+            hand_rotmat=mirror_rotmat(g.hand_rotmat),
         )

@@ -150,7 +150,7 @@ def flex_search_joint(
                 ev.total[finite].sum().backward()
                 t.last = finite_or_inf(ev.total.detach())
                 count += int(finite.sum())
-                terms = torch.stack([ev.terms[k].detach() for k in LOSS_TERMS], 1)[finite].sum(0)
+                terms = ev.term_matrix.detach()[finite].sum(0)
                 sums = terms if sums is None else sums + terms
             for group in opt.param_groups:
                 for p in group["params"]:

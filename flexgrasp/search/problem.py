@@ -187,11 +187,6 @@ class Finish:
     left_fingers: torch.Tensor | None = None
 
 
-def _finger_rotmats(grasp: Grasp) -> torch.Tensor:
-    """(B, Jh, 3, 3) a grasp's finger rotations, whichever form its prior gave."""
-    return grasp.hand_rotmat if grasp.hand_rotmat is not None else as_rotmat(grasp.hand_pose, 3)
-
-
 @dataclass
 class Evaluation:
     """Losses (B,) per term and in total, with what they were computed from."""
@@ -213,6 +208,8 @@ class Evaluation:
     left_grasp_orient: torch.Tensor | None = None
     left_grasp_transl: torch.Tensor | None = None
     left_grasp_vertices: torch.Tensor | None = None
+    #: (B, T) the terms in :data:`LOSS_TERMS` order (what ``total`` weights)
+    term_matrix: torch.Tensor | None = None
 
     # axis-angle only when read (results, exports): the conversion's ~70 operations
     # were a fixed cost of every search step
@@ -685,7 +682,7 @@ class GraspProblem:
             vertex_ids=None if full else self.hand_model_ids,
             refine_iters=refine_iters,
         )
-        fingers = grasp.hand_pose if grasp.hand_rotmat is None else grasp.hand_rotmat
+        fingers = grasp.hand_rotmat
         left = left_fingers = None
         if self.two_handed:
             left = self.left_grasp_prior.decode(
@@ -770,16 +767,17 @@ class GraspProblem:
         return Evaluation(
             total=total,
             terms=terms,
+            term_matrix=stacked,
             body_pose=pose,
             global_orient=orient,
             transl=transl,
-            hand_rotmat=_finger_rotmats(grasp),
+            hand_rotmat=grasp.hand_rotmat,
             grasp_orient=grasp.global_orient,
             grasp_transl=grasp.transl,
             grasp_vertices=grasp.vertices,
             vertices=verts.transpose(0, 1).contiguous() if full else None,
             joints=joints if full else None,
-            left_hand_rotmat=None if left is None else _finger_rotmats(left),
+            left_hand_rotmat=None if left is None else left.hand_rotmat,
             left_grasp_orient=None if left is None else left.global_orient,
             left_grasp_transl=None if left is None else left.transl,
             left_grasp_vertices=None if left is None else left.vertices,
