@@ -221,6 +221,10 @@ class SearchConfig:
     # room, so a grasp inside a wall was common; the body's hand could then match it or keep
     # out of the wall, not both (0: off)
     w_grasp_obstacle: float = 1000.0
+    # the same term in one-handed searches (off: the paper's). On the benchmark's 29
+    # validation instances (fast preset) it traded hands for penetration: obstacle
+    # 0.65 -> 0.42 %, object 1.80 -> 1.36 %, hands 8.8 -> 10.7 mm apart (docs/method.md)
+    one_hand_grasp_obstacle: bool = False
     # two-handed searches only: spheres inside the body's head, trunk and legs
     # (models/inner_spheres.py: 121 on anny, radii 1.5-10 cm; not the arms) kept clear of
     # the obstacles, per metre of an obstacle's reach into a sphere, mean over spheres. A
@@ -303,6 +307,8 @@ class SearchConfig:
     # compartment a candidate's head or foot often leaves the boards only in the full-body
     # iterations, after the paper's last pruning has chosen the 16
     two_hand_final_pool: int = 2
+    # one-handed searches: the same (1: the paper's schedule; the fast preset: 2)
+    one_hand_final_pool: int = 1
     # start: pelvis at U(min, min + radius) from the object, on free floor, facing it +- spread
     init_transl_radius_m: float = 0.5
     init_min_distance_m: float = 0.25
@@ -468,6 +474,7 @@ BOUNDS: dict[str, Bounds] = {
     "search.grasp_refine_from_iter": _ITER,
     "search.two_hand_full_body_iters": _ITER,
     "search.two_hand_final_pool": Bounds(1, 16),
+    "search.one_hand_final_pool": Bounds(1, 16),
     "search.two_hand_reach_steps": Bounds(0, 1e4),
     "search.init_transl_radius_m": Bounds(0, 5, open_low=True),
     "search.init_min_distance_m": Bounds(0, 5),
@@ -599,10 +606,12 @@ class Preset(StrEnum):
 
 
 #: preset -> the settings it changes (README "Speed"). ``fast``: a quarter of the candidates
-#: and half the iterations on the same schedule shape (halving until 16 remain, the
-#: learning-rate drop and RefineNet's passes at the same share of the run), 1.5x the learning
-#: rates, and 1.5 cm obstacle voxels (the band of exact samples costs the square of 1 / voxel).
-#: Chosen on the demo and the bench's furniture scene from 8 settings (bench/search.py).
+#: and half the iterations on the same schedule shape (the learning-rate drop and RefineNet's
+#: passes at the same share of the run), 1.5x the learning rates, and 1.5 cm obstacle voxels
+#: (the band of exact samples costs the square of 1 / voxel). Chosen on the demo and the
+#: bench's furniture scene from 8 settings (bench/search.py). The halving stops at 32 and the
+#: best 16 are kept after the last iteration (a pool of 2): on the benchmark's 29 validation
+#: instances the hands 8.8 -> 7.3 mm apart, the rest within noise, for ~2 % more time.
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "fast": {
@@ -613,6 +622,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "search.grasp_refine_from_iter": 212,
         "search.lr_z": 1.5e-3,
         "search.lr_mlp": 1.5e-4,
+        "search.one_hand_final_pool": 2,
         "geometry.sdf_voxel_m": 0.015,
     },
 }

@@ -66,6 +66,18 @@ def test_pruning_halves_down_to_keep(demo_result):
     assert np.isfinite(result.losses["total"]).all()
 
 
+def test_one_handed_pool_to_the_end(models, demo_scene):
+    """``search.one_hand_final_pool`` = 2: the pruning stops at twice ``search.keep``, and
+    the best ``keep`` by the loss are kept after the last iteration (as two hands' pool)."""
+    rows = []
+    cfg = small("search.prune_iters=[6,12,18]", "search.one_hand_final_pool=2")
+    result = grasp(demo_scene, cfg, models=models, progress=rows.append)
+    assert [rows[i]["survivors"] for i in (5, 11, 17, 23)] == [24, 12, 8, 8]
+    assert len(result) == 4
+    total = result.losses["search_total"]
+    assert np.all(np.diff(total) >= 0) and np.isfinite(total).all()
+
+
 def test_search_lowers_the_loss(demo_result):
     _, rows = demo_result
     assert rows[-1]["best"] < rows[0]["best"]
@@ -527,6 +539,37 @@ def test_two_handed_searches_start_where_the_object_is_in_clear_reach(models):
     one = GraspProblem(Scene(box, parts, name="shelf"), models, small())
     one_hand = initial_state(one, 64, torch.Generator().manual_seed(0))
     assert not clear_reach(one, one_hand.transl_xy).all()
+
+
+def test_one_handed_searches_can_keep_the_grasp_out_of_the_obstacles(models):
+    """``search.one_hand_grasp_obstacle`` reads the obstacle term on the one decoded grasp's
+    hand vertices too (mean depth inside the obstacles), with the obstacle term's weight;
+    ``no_obstacle`` turns it off with the rest."""
+    from flexgrasp.data.objects import load_object
+    from flexgrasp.scene import Scene
+    from flexgrasp.search.losses import obstacle_intersection_loss
+    from flexgrasp.search.problem import GraspProblem
+    from flexgrasp.search.start import candidates_from, initial_state, seeded_mapping_net
+
+    _, parts = _box40_in_a_compartment(0.30, 0.45, 0.3)
+    mug = load_object("mug")  # on the compartment's floor, 5 cm from its back board
+    mug.apply_translation([0.0, 0.40, 0.8] - np.r_[mug.bounds[:, :2].mean(0), mug.bounds[0, 2]])
+    scene = Scene(mug, parts, name="shelf")
+    on = small("search.one_hand_grasp_obstacle=true")
+    problem = GraspProblem(scene, models, on)
+    assert problem.weights["grasp_obstacle"] == on.search.w_grasp_obstacle
+    off = on.with_overrides(["search.ablation=no_obstacle"])
+    assert GraspProblem(scene, models, off).weights["grasp_obstacle"] == 0
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        z = torch.randn(64, 512, generator=gen)
+        cand = candidates_from(seeded_mapping_net(problem)(z), initial_state(problem, 64, gen))
+        ev = problem.evaluate(cand)
+    expected = obstacle_intersection_loss(problem.obstacle_sd(ev.grasp_vertices))
+    assert torch.allclose(ev.terms["grasp_obstacle"], expected)
+    assert (expected > 0).any(), "no starting grasp reaches into the compartment's walls"
+    i = LOSS_TERMS.index("grasp_obstacle")
+    assert torch.allclose(ev.term_matrix[:, i], expected)
 
 
 def test_the_grasp_obstacle_term_turns_two_grasps_out_of_the_walls(models, demo_scene):

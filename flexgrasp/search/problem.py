@@ -289,9 +289,13 @@ class GraspProblem:
             "crouch": s.w_crouch,
             "free_arm_hang": s.w_free_arm_hang,
             "stance": s.w_stance,
-            # the grasps' own hands out of the obstacles: two-handed problems only (and off
-            # with the obstacle term)
-            "grasp_obstacle": s.w_grasp_obstacle if self.two_handed and w_obstacle else 0.0,
+            # the grasps' own hands out of the obstacles: two-handed problems, and one-handed
+            # ones with search.one_hand_grasp_obstacle (off with the obstacle term)
+            "grasp_obstacle": (
+                s.w_grasp_obstacle
+                if (self.two_handed or s.one_hand_grasp_obstacle) and w_obstacle
+                else 0.0
+            ),
             # boards through the body's spheres (models/inner_spheres.py): two-handed only
             "obstacle_spheres": s.w_obstacle_spheres if self.two_handed and w_obstacle else 0.0,
         }
@@ -323,7 +327,7 @@ class GraspProblem:
         #: the search's last iterations that read every body vertex (two hands only)
         self.full_body_iters = s.two_hand_full_body_iters if self.two_handed else 0
         #: the pruning stops at this many times ``search.keep`` (two hands only)
-        self.final_pool = s.two_hand_final_pool if self.two_handed else 1
+        self.final_pool = s.two_hand_final_pool if self.two_handed else s.one_hand_final_pool
         self.device = torch.device(cfg.models.device)
         obj = scene.object_mesh
         self.object_center = torch.tensor(scene.object_center, dtype=torch.float32)
@@ -747,10 +751,11 @@ class GraspProblem:
         grasp_obstacle = torch.zeros_like(hand_match)
         if left is not None:  # both hands on their grasps, each weighted as the paper's one
             hand_match = hand_match + hand_match_loss(*left_pair, weights_h)
-            if self.weights["grasp_obstacle"] > 0:
-                grasp_obstacle = obstacle_intersection_loss(
-                    self.obstacle_sd(torch.cat([grasp.vertices, left.vertices], 1))
-                )
+        if self.weights["grasp_obstacle"] > 0:
+            hands = grasp.vertices
+            if left is not None:
+                hands = torch.cat([hands, left.vertices], 1)
+            grasp_obstacle = obstacle_intersection_loss(self.obstacle_sd(hands))
         back, front = rows.head[:, 0], rows.head[:, 1]
         terms = {
             "hand_match": hand_match,
