@@ -195,6 +195,9 @@ class SearchConfig:
     # the grasping hand: right | left | auto | both; None: the scene file's ``hand``, else right
     hand: str | None = None
     latents: int = 500  # N
+    # FLEX draws this many times N starts and searches from the N with the lowest loss
+    # before any step (1: the paper's N random starts; the fast preset: 8)
+    start_pool: int = 1
     iters: int = 500
     keep: int = 16  # best samples returned
     prune_iters: list[int] = field(default_factory=lambda: [100, 150, 200, 250, 300])
@@ -475,6 +478,7 @@ BOUNDS: dict[str, Bounds] = {
     "search.two_hand_full_body_iters": _ITER,
     "search.two_hand_final_pool": Bounds(1, 16),
     "search.one_hand_final_pool": Bounds(1, 16),
+    "search.start_pool": Bounds(1, 64),
     "search.two_hand_reach_steps": Bounds(0, 1e4),
     "search.init_transl_radius_m": Bounds(0, 5, open_low=True),
     "search.init_min_distance_m": Bounds(0, 5),
@@ -609,13 +613,18 @@ class Preset(StrEnum):
 #: and half the iterations on the same schedule shape (the learning-rate drop and RefineNet's
 #: passes at the same share of the run), 1.5x the learning rates, and 1.5 cm obstacle voxels
 #: (the band of exact samples costs the square of 1 / voxel). Chosen on the demo and the
-#: bench's furniture scene from 8 settings (bench/search.py). The halving stops at 32 and the
-#: best 16 are kept after the last iteration (a pool of 2): on the benchmark's 29 validation
-#: instances the hands 8.8 -> 7.3 mm apart, the rest within noise, for ~2 % more time.
+#: bench's furniture scene from 8 settings (bench/search.py). On the benchmark's 29
+#: validation instances (session 24, README "Benchmarks"): the search starts from the best
+#: 128 of 1,024 draws by their loss before any step (search.start_pool = 8: obstacle
+#: penetration 0.62 -> 0.41 %, object penetration 1.66 -> 1.29 %, plausible 66 -> 85 %,
+#: hands 7.3 -> 6.0 mm apart: the paper's settings' level but for the hands, 4.3 mm), and
+#: the halving stops at 32, the best 16 kept after the last iteration (a pool of 2: hands
+#: 8.8 -> 7.3 mm, the rest within noise).
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "fast": {
         "search.latents": 128,
+        "search.start_pool": 8,
         "search.iters": 250,
         "search.prune_iters": [62, 112, 150],
         "search.lr_drop_iter": 150,

@@ -78,6 +78,33 @@ def test_one_handed_pool_to_the_end(models, demo_scene):
     assert np.all(np.diff(total) >= 0) and np.isfinite(total).all()
 
 
+def test_start_pool_searches_from_the_best_of_more_draws(models, demo_scene):
+    """``search.start_pool`` = k: k times ``search.latents`` starts are drawn and the search
+    begins from the ``latents`` of them with the lowest loss before any step, in draw order;
+    ``hand: auto`` shares out the pool, each hand keeping the best of its share."""
+    from flexgrasp.search.flex import best_starts, draw_starts
+    from flexgrasp.search.problem import GraspProblem
+    from flexgrasp.search.start import candidates_from, seeded_mapping_net
+
+    problem = GraspProblem(demo_scene, models, small("search.start_pool=3"))
+    net = seeded_mapping_net(problem)
+    z, init = draw_starts(problem, 72)
+    with torch.no_grad():
+        total = problem.evaluate(candidates_from(net(z), init)).total
+    chosen, chosen_init = best_starts(problem, net, z, init, 24)
+    expected = torch.sort(torch.argsort(total)[:24]).values
+    assert torch.equal(chosen, z[expected])
+    assert torch.equal(chosen_init.transl_xy, init.transl_xy[expected])
+    assert total[expected].max() <= total[torch.argsort(total)[24:]].min()
+    assert best_starts(problem, net, z, init, 72)[0] is z  # nothing to choose
+    rows = []
+    cfg = small("search.start_pool=3")
+    result = grasp(demo_scene, cfg, models=models, progress=rows.append)
+    assert rows[0]["survivors"] == 24 and len(result) == 4
+    auto = grasp(demo_scene, small("search.start_pool=3", "search.hand=auto"), models=models)
+    assert sum(auto.info["latents_per_hand"].values()) == 24 and len(auto) == 4
+
+
 def test_search_lowers_the_loss(demo_result):
     _, rows = demo_result
     assert rows[-1]["best"] < rows[0]["best"]

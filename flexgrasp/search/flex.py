@@ -79,12 +79,33 @@ def draw_starts(problem: GraspProblem, count: int) -> tuple[torch.Tensor, Initia
     return z, initial_state(problem, count, gen)
 
 
+def best_starts(
+    problem: GraspProblem,
+    net: nn.Module,
+    z: torch.Tensor,
+    init: InitialState,
+    count: int,
+) -> tuple[torch.Tensor, InitialState]:
+    """The ``count`` starts of ``z`` (B, Dz) and ``init`` (through the mapping MLP ``net``)
+    with the lowest loss as they stand, before any step, in their draw order
+    (``search.start_pool``: one forward pass of the B candidates, no gradients)."""
+    if count >= len(z):
+        return z, init
+    with torch.no_grad():
+        ev = problem.evaluate(candidates_from(net(z.to(problem.device)), init))
+    best = torch.argsort(finite_or_inf(ev.total).cpu(), stable=True)[:count]
+    best = torch.sort(best).values
+    return z[best], init.index(best.to(init.yaw.device))
+
+
 def _track(problem: GraspProblem, start: tuple[torch.Tensor, InitialState] | None = None) -> _Track:
-    """The starting state of one problem: ``start`` (z, states), else drawn from its
-    ``search.seed`` alone; the mapping MLP always from its seed."""
+    """The starting state of one problem: ``start`` (z, states), else ``search.latents``
+    times ``search.start_pool`` drawn from its ``search.seed`` alone, of which the best
+    ``search.latents`` (:func:`best_starts`); the mapping MLP always from its seed."""
     s, dev = problem.cfg.search, problem.device
-    z, init = start if start is not None else draw_starts(problem, s.latents)
     net = seeded_mapping_net(problem)
+    z, init = start if start is not None else draw_starts(problem, s.latents * s.start_pool)
+    z, init = best_starts(problem, net, z, init, s.latents)
     z = nn.Parameter(z.to(dev))
     with torch.no_grad():
         start = candidates_from(net(z), init).detach()
@@ -168,4 +189,4 @@ def flex_search_joint(
     return finish_joint(final, history, interrupted, iterations=it + 1 if history else 0)
 
 
-__all__ = ["draw_starts", "flex_search", "flex_search_joint"]
+__all__ = ["best_starts", "draw_starts", "flex_search", "flex_search_joint"]

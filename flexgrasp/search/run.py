@@ -219,14 +219,16 @@ def _grasp_auto(
     if isinstance(prepared, Result):
         return prepared
     t0 = time.perf_counter()
-    z, init = draw_starts(prepared, s.latents)
+    # search.start_pool: each hand searches from the best of its share of the pool
+    z, init = draw_starts(prepared, s.latents * s.start_pool)
     right, left = split_by_side(z, init, prepared.rest_hips_xy, scene.object_center[:2], plane)
-    left_cfg = side("left", len(left[0]), s.seed + 1)
-    right_cfg.search.latents = len(right[0])  # the prepared problem's own configuration
+    n_right = min(len(right[0]), round(len(right[0]) / s.start_pool))
+    left_cfg = side("left", s.latents - n_right, s.seed + 1)
+    right_cfg.search.latents = n_right  # the prepared problem's own configuration
     # the mirror image has the scene's free space, so its checks are the scene's
     mirrored = GraspProblem(scene.mirrored(plane), models, left_cfg)
     info["timings"]["prepare_s"] = round(info["timings"]["prepare_s"] + time.perf_counter() - t0, 3)
-    info["latents_per_hand"] = {"right": len(right[0]), "left": len(left[0])}
+    info["latents_per_hand"] = {"right": n_right, "left": s.latents - n_right}
     t1 = time.perf_counter()
     outcomes = flex_search_joint([prepared, mirrored], progress, starts=[right, left])
     info["timings"]["search_s"] = round(time.perf_counter() - t1, 3)
