@@ -78,10 +78,11 @@ def test_one_handed_pool_to_the_end(models, demo_scene):
     assert np.all(np.diff(total) >= 0) and np.isfinite(total).all()
 
 
-def test_start_pool_searches_from_the_best_of_more_draws(models, demo_scene):
+def test_start_pool_searches_from_the_best_of_more_draws(models, demo_scene, monkeypatch):
     """``search.start_pool`` = k: k times ``search.latents`` starts are drawn and the search
     begins from the ``latents`` of them with the lowest loss before any step, in draw order;
     ``hand: auto`` shares out the pool, each hand keeping the best of its share."""
+    from flexgrasp.search import flex
     from flexgrasp.search.flex import best_starts, draw_starts
     from flexgrasp.search.problem import GraspProblem
     from flexgrasp.search.start import candidates_from, seeded_mapping_net
@@ -97,6 +98,8 @@ def test_start_pool_searches_from_the_best_of_more_draws(models, demo_scene):
     assert torch.equal(chosen_init.transl_xy, init.transl_xy[expected])
     assert total[expected].max() <= total[torch.argsort(total)[24:]].min()
     assert best_starts(problem, net, z, init, 72)[0] is z  # nothing to choose
+    monkeypatch.setattr(flex, "_START_CHUNK", 10)  # judged in parts: the same choice
+    assert torch.equal(best_starts(problem, net, z, init, 24)[0], chosen)
     rows = []
     cfg = small("search.start_pool=3")
     result = grasp(demo_scene, cfg, models=models, progress=rows.append)

@@ -79,6 +79,11 @@ def draw_starts(problem: GraspProblem, count: int) -> tuple[torch.Tensor, Initia
     return z, initial_state(problem, count, gen)
 
 
+#: starts judged per forward pass in :func:`best_starts` (the memory of a search step at the
+#: paper's N, whatever the pool)
+_START_CHUNK = 512
+
+
 def best_starts(
     problem: GraspProblem,
     net: nn.Module,
@@ -91,9 +96,13 @@ def best_starts(
     (``search.start_pool``: one forward pass of the B candidates, no gradients)."""
     if count >= len(z):
         return z, init
+    totals = []
     with torch.no_grad():
-        ev = problem.evaluate(candidates_from(net(z.to(problem.device)), init))
-    best = torch.argsort(finite_or_inf(ev.total).cpu(), stable=True)[:count]
+        for i in range(0, len(z), _START_CHUNK):
+            part = slice(i, i + _START_CHUNK)
+            c = candidates_from(net(z[part].to(problem.device)), init.index(part))
+            totals.append(finite_or_inf(problem.evaluate(c).total).cpu())
+    best = torch.argsort(torch.cat(totals), stable=True)[:count]
     best = torch.sort(best).values
     return z[best], init.index(best.to(init.yaw.device))
 
