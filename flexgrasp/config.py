@@ -196,7 +196,7 @@ class SearchConfig:
     hand: str | None = None
     latents: int = 500  # N
     # FLEX draws this many times N starts and searches from the N with the lowest loss
-    # before any step (1: the paper's N random starts; the fast preset: 8)
+    # before any step (1: the paper's N random starts; the fast preset: 16)
     start_pool: int = 1
     iters: int = 500
     keep: int = 16  # best samples returned
@@ -615,16 +615,16 @@ class Preset(StrEnum):
 #: (the band of exact samples costs the square of 1 / voxel). Chosen on the demo and the
 #: bench's furniture scene from 8 settings (bench/search.py). On the benchmark's 29
 #: validation instances (session 24, README "Benchmarks"): the search starts from the best
-#: 128 of 1,024 draws by their loss before any step (search.start_pool = 8: obstacle
-#: penetration 0.62 -> 0.41 %, object penetration 1.66 -> 1.29 %, plausible 66 -> 85 %,
-#: hands 7.3 -> 6.0 mm apart: the paper's settings' level but for the hands, 4.3 mm), and
+#: 128 of 2,048 draws by their loss before any step (search.start_pool = 16: obstacle
+#: penetration 0.62 -> 0.40 %, object penetration 1.66 -> 1.14 %, plausible 66 -> 87 %,
+#: hands 7.3 -> 4.0 mm apart: the paper's settings' 0.40 %, 1.29 %, 86 %, 4.3 mm), and
 #: the halving stops at 32, the best 16 kept after the last iteration (a pool of 2: hands
 #: 8.8 -> 7.3 mm, the rest within noise).
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "fast": {
         "search.latents": 128,
-        "search.start_pool": 8,
+        "search.start_pool": 16,
         "search.iters": 250,
         "search.prune_iters": [62, 112, 150],
         "search.lr_drop_iter": 150,
