@@ -93,7 +93,7 @@ def best_starts(
 ) -> tuple[torch.Tensor, InitialState]:
     """The ``count`` starts of ``z`` (B, Dz) and ``init`` (through the mapping MLP ``net``)
     with the lowest loss as they stand, before any step, in their draw order
-    (``search.start_pool``: one forward pass of the B candidates, no gradients)."""
+    (``search.start_pool``: forward passes of ``_START_CHUNK`` candidates, no gradients)."""
     if count >= len(z):
         return z, init
     totals = []

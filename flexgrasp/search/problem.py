@@ -326,7 +326,8 @@ class GraspProblem:
             self.reach_joints += list(self.body.neck_joints)
         #: the search's last iterations that read every body vertex (two hands only)
         self.full_body_iters = s.two_hand_full_body_iters if self.two_handed else 0
-        #: the pruning stops at this many times ``search.keep`` (two hands only)
+        #: the pruning stops at this many times ``search.keep`` (``search.two_hand_final_pool``
+        #: or ``search.one_hand_final_pool``)
         self.final_pool = s.two_hand_final_pool if self.two_handed else s.one_hand_final_pool
         self.device = torch.device(cfg.models.device)
         obj = scene.object_mesh

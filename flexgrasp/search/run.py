@@ -222,7 +222,7 @@ def _grasp_auto(
     # search.start_pool: each hand searches from the best of its share of the pool
     z, init = draw_starts(prepared, s.latents * s.start_pool)
     right, left = split_by_side(z, init, prepared.rest_hips_xy, scene.object_center[:2], plane)
-    n_right = min(len(right[0]), round(len(right[0]) / s.start_pool))
+    n_right = round(len(right[0]) / s.start_pool)
     left_cfg = side("left", s.latents - n_right, s.seed + 1)
     right_cfg.search.latents = n_right  # the prepared problem's own configuration
     # the mirror image has the scene's free space, so its checks are the scene's
