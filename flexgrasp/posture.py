@@ -295,10 +295,13 @@ def effort_weights(segment_mass: torch.Tensor) -> torch.Tensor:
 
 
 def gravity_torques(
-    centres: torch.Tensor, joints: torch.Tensor, weights: torch.Tensor, effort_joint_ids: list[int]
+    centres: torch.Tensor,
+    joints: torch.Tensor,
+    weights: torch.Tensor,
+    effort_joint_ids: list[int] | torch.Tensor,
 ) -> torch.Tensor:
     """(B, S, 3) segment centres, (B, J, 3) joints, (7, S) :func:`effort_weights`, the 7 joints'
-    indices -> (B, 7) gravity torques (N m): the weight beyond each joint times its
+    indices (7,) -> (B, 7) gravity torques (N m): the weight beyond each joint times its
     horizontal lever arm."""
     mass = weights.sum(1)  # (7,)
     com = (weights @ centres) / mass[:, None]  # (B, 7, 3)

@@ -40,10 +40,17 @@ def _cross_matrix(w: torch.Tensor) -> torch.Tensor:
     return torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], -1).reshape(-1, 3, 3)
 
 
+#: flat (row-major) positions of M21, M02, M10 and of M12, M20, M01 in a 3x3 matrix
+_SKEW_PLUS, _SKEW_MINUS = torch.tensor([7, 2, 3]), torch.tensor([5, 6, 1])
+
+
 def _skew_part(m: torch.Tensor) -> torch.Tensor:
     """(N, 3, 3) -> (N, 3) the contractions <M, [e_k]x>: (M21 - M12, M02 - M20, M10 - M01)."""
     f = m.reshape(-1, 9)
-    return f[:, [7, 2, 3]] - f[:, [5, 6, 1]]
+    # index_select with index tensors made once: a Python list as the index is converted and
+    # dispatched as advanced indexing at every call (~12x slower at a step's sizes)
+    plus, minus = _SKEW_PLUS.to(f.device), _SKEW_MINUS.to(f.device)
+    return f.index_select(1, plus) - f.index_select(1, minus)
 
 
 class _Rodrigues(torch.autograd.Function):

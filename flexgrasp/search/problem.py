@@ -138,6 +138,9 @@ class Models:
         warn_if_spinning(torch.get_num_threads())
         body = load_body_model(cfg.models, cfg.body)
         pose, ground, grasp_prior = load_priors(cfg, body)
+        # the body's vertex sets and skeleton serve every scene: built here, once, rather than
+        # in the first scene's preparation (~0.35 s for anny)
+        _ = body.vertex_sets, body.skeleton
         dev = cfg.models.device
         return cls(body, pose.to(dev), ground.to(dev), grasp_prior.to(dev))
 
@@ -464,7 +467,14 @@ class GraspProblem:
             posture.segment_mass_kg, dtype=torch.float32, device=self.device
         )
         self.effort_weights = effort_weights(self.segment_mass)
-        self.effort_joints = [sk.joints[n] for n in EFFORT_JOINTS]
+        # joint indices as tensors, made once: a list index is converted at every step
+        self.effort_joints = torch.as_tensor(
+            [sk.joints[n] for n in EFFORT_JOINTS], device=self.device
+        )
+        self.leg_joints = torch.as_tensor(
+            [[sk.joints[f"{n}.{s}"] for s in "LR"] for n in ("hip", "knee", "ankle")],
+            device=self.device,
+        )  # (3, 2): hips, knees, ankles; left, right
         self.segments_full = torch.as_tensor(sk.segment_of_vertex, device=self.device)
         # full -> each vertex's segment and its weight in the segment's centroid (all
         # vertices, or the search's subset)
@@ -623,8 +633,8 @@ class GraspProblem:
             flat = flat_feet_loss(heel_z, feet_only)
         torques = gravity_torques(centres, joints, self.effort_weights, self.effort_joints)
         j = {n: joints[:, sk.joints[n]] for n in ("shoulder.L", "elbow.L", "wrist.L")}
-        legs = [[sk.joints[f"{n}.{s}"] for s in "LR"] for n in ("hip", "knee", "ankle")]
-        lateral = joints[:, legs[0][0]] - joints[:, legs[0][1]]  # hips, right to left
+        hips = [sk.joints[f"hip.{s}"] for s in "LR"]
+        lateral = joints[:, hips[0]] - joints[:, hips[1]]  # hips, right to left
         lateral = torch.nn.functional.normalize(lateral * self._horizontal.to(lateral), dim=-1)
         max_out = math.radians(self.cfg.search.free_arm_out_deg)
         max_hang = math.radians(self.cfg.search.free_arm_hang_deg)
@@ -632,7 +642,7 @@ class GraspProblem:
             "free_arm": free_arm_loss(j["wrist.L"], j["shoulder.L"], self.free_arm_drop_m),
             "free_arm_out": free_arm_out_loss(j["shoulder.L"], j["elbow.L"], lateral, max_out),
             "free_arm_hang": free_arm_hang_loss(j["shoulder.L"], j["wrist.L"], max_hang),
-            "crouch": crouch_loss(*(joints[:, ids] for ids in legs), self.free_knee_rad),
+            "crouch": crouch_loss(*(joints[:, ids] for ids in self.leg_joints), self.free_knee_rad),
             "stance": stance_loss(centres[:, FEET[0]], centres[:, FEET[1]], self.max_stance_m),
             "balance": balance_loss(rows.floor, com),
             "flat_feet": flat,
