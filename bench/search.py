@@ -11,7 +11,8 @@ models loaded before the clock starts, as a user generating many scenes would. P
 ``seconds_per_instance`` (preparing the scene, the search, posing and measuring the kept
 samples), ``prepare_s`` (object code, obstacle distance grid, checks), ``peak_rss_mb``
 (ru_maxrss of the process), ``cpu_utilisation`` (process CPU time / wall time of the
-instance: 2.0 is both cores busy) and the quality metrics of result.json.
+instance: 2.0 is both cores busy), ``machine_gflops`` (the machine's matrix-product speed just
+before the case: :func:`machine_gflops`) and the quality metrics of result.json.
 
 The last line is one JSON object {"box": {...}, "real": {...}, "fast_box": {...},
 "fast_real": {...}, "real_over_box": R}. Targets on the 2-core CPU (issue "speed on real
@@ -53,6 +54,23 @@ def _scene(name: str):
     return kitchen_wall()
 
 
+def machine_gflops() -> float:
+    """The machine's matrix-product throughput now (GFLOP/s, median of 30): the search's widest
+    product, 500 x 1,040 by 1,040 x 512 (CoarseNet's first layers at the paper's N). This
+    machine's speed swings 2-3x within an hour; the figure says how fast it was for a case."""
+    import statistics
+
+    import torch
+
+    a, b = torch.randn(500, 1040), torch.randn(1040, 512)
+    times = []
+    for _ in range(31):
+        t = time.perf_counter()
+        a @ b
+        times.append(time.perf_counter() - t)
+    return round(2 * 500 * 1040 * 512 / statistics.median(times[1:]) / 1e9, 1)
+
+
 def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str]) -> dict:
     """One (scene, settings) pair in this process -> its figures."""
     import flexgrasp
@@ -65,6 +83,7 @@ def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str
     cfg = cfg.with_overrides(overrides)
     models = Models.load(cfg)
     scene = _scene(scene_name)
+    gflops = machine_gflops()
     seconds, prepare, cpu, metrics = [], [], [], []
     for run in range(runs):
         cfg.search.seed = run
@@ -93,6 +112,7 @@ def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "cpu_utilisation": round(sum(cpu) / runs, 2),
         "obstacle_faces": sum(len(m.faces) for m in scene.obstacles),
+        "machine_gflops": gflops,
         "metrics": mean,
     }
 
@@ -121,7 +141,8 @@ def main() -> None:
         print(
             f"{case:>9}: {r['seconds_per_instance']:6.1f} s per instance (prepare "
             f"{r['prepare_s']:.1f} s), cpu {r['cpu_utilisation']:.2f} of 2, peak RSS "
-            f"{r['peak_rss_mb']:.0f} MB; {r['obstacle_faces']:,} faces; hands "
+            f"{r['peak_rss_mb']:.0f} MB; {r['obstacle_faces']:,} faces; machine "
+            f"{r['machine_gflops']:.0f} GFLOP/s; hands "
             f"{m['hand_match_mm']:.1f} mm, contact {m['obj_contact_pct']:.2f} %, object "
             f"{m['obj_penet_pct']:.2f} %, obstacle {m['obst_penet_pct']:.2f} %, plausible "
             f"{m['plausible_pct']:.0f} %",
