@@ -163,6 +163,9 @@ def close_fingers(
                 owner, near_object, nearest = _nearest_hand_vertices(
                     object_points, whole.detach(), _OBJECT_NEAR_M
                 )
+                # the triangles around those vertices: all that their normals sum, in the
+                # mesh's order (the same sums, for a fraction of the hand's triangles)
+                around = faces[torch.isin(faces, nearest.to(faces.device)).any(1)]
         # unreachable vertices stay 3 cm away: no gap, no depth
         sd = verts.new_full(reachable.shape, _REACHABLE_M).masked_scatter(
             reachable, sd_at + ((points - at) * normal).sum(-1)
@@ -173,7 +176,7 @@ def close_fingers(
             loss = loss + s.w_contact_object_inside * object_in_hand_loss(
                 object_points[near_object],
                 whole[owner, nearest],
-                vertex_normals(whole, faces)[owner, nearest],
+                vertex_normals(whole, around)[owner, nearest],
                 owner,
                 len(whole),
             )
