@@ -619,7 +619,8 @@ class Preset(StrEnum):
 #: penetration 0.62 -> 0.40 %, object penetration 1.66 -> 1.14 %, plausible 66 -> 87 %,
 #: hands 7.3 -> 4.0 mm apart: the paper's settings' 0.40 %, 1.29 %, 86 %, 4.3 mm), and
 #: the halving stops at 32, the best 16 kept after the last iteration (a pool of 2: hands
-#: 8.8 -> 7.3 mm, the rest within noise).
+#: 8.8 -> 7.3 mm, the rest within noise). Session 25, seeds 0-2: 150 reach steps (~0.4 s) took
+#: the hands from 4.3 to 3.8 mm apart (the paper's settings: 3.8 mm), the rest unchanged.
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "fast": {
@@ -632,6 +633,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "search.lr_z": 1.5e-3,
         "search.lr_mlp": 1.5e-4,
         "search.one_hand_final_pool": 2,
+        "search.reach_steps": 150,
         "geometry.sdf_voxel_m": 0.015,
     },
 }
