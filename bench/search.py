@@ -33,6 +33,8 @@ import sys
 import time
 from pathlib import Path
 
+from timing import median_ms  # bench/ is on sys.path when run as a script
+
 HERE = Path(__file__).resolve().parent
 CASES = {
     "box": ("box", None),
@@ -55,20 +57,14 @@ def _scene(name: str):
 
 
 def machine_gflops() -> float:
-    """The machine's matrix-product throughput now (GFLOP/s, median of 30): the search's widest
-    product, 500 x 1,040 by 1,040 x 512 (CoarseNet's first layers at the paper's N). This
-    machine's speed swings 2-3x within an hour; the figure says how fast it was for a case."""
-    import statistics
-
+    """The machine's matrix-product throughput now (GFLOP/s, :func:`timing.median_ms`): the
+    search's widest product, 500 x 1,040 by 1,040 x 512 (CoarseNet's first layers at the
+    paper's N). This machine's speed swings 2-3x within an hour; the figure says how fast it
+    was for a case."""
     import torch
 
     a, b = torch.randn(500, 1040), torch.randn(1040, 512)
-    times = []
-    for _ in range(31):
-        t = time.perf_counter()
-        a @ b
-        times.append(time.perf_counter() - t)
-    return round(2 * 500 * 1040 * 512 / statistics.median(times[1:]) / 1e9, 1)
+    return round(2 * 500 * 1040 * 512 / median_ms(lambda: a @ b) / 1e6, 1)
 
 
 def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str]) -> dict:
