@@ -91,12 +91,23 @@ class Hand(StrEnum):
     both = "both"
 
 
+class ReachSolver(StrEnum):
+    """How the finishing's reach step moves the arm onto the grasp: ``adam`` (small steps of
+    ``search.reach_lr``) or ``gauss_newton`` (damped Gauss-Newton steps on the same loss, its
+    L1 terms reweighted, the Jacobian by finite differences; one-handed searches only, two
+    hands keep Adam)."""
+
+    adam = "adam"
+    gauss_newton = "gauss_newton"
+
+
 #: dotted key -> the choices it accepts
 CHOICES: dict[str, type[StrEnum]] = {
     "models.backend": Backend,
     "search.method": SearchMethod,
     "search.ablation": Ablation,
     "search.hand": Hand,
+    "search.reach_solver": ReachSolver,
 }
 
 
@@ -289,6 +300,9 @@ class SearchConfig:
     # most of what was left inside the furniture there
     two_hand_reach_head: bool = True
     reach_lr: float = 0.001  # radians per step (Adam): the hand moves ~0.5 mm a step
+    # the reach step's solver (ReachSolver; reach_steps counts its steps): Adam, or damped
+    # Gauss-Newton (one-handed searches)
+    reach_solver: str = "adam"
     contact_steps: int = 30
     contact_lr: float = 0.02  # radians per step (Adam)
     contact_band_m: float = 0.025

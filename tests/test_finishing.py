@@ -16,8 +16,9 @@ from flexgrasp.metrics import object_contact_penetration
 from flexgrasp.models.base import SEGMENTS
 from flexgrasp.scene import DEMO_SCENE, load_scene
 from flexgrasp.search import Models
-from flexgrasp.search.finishing import close_fingers, finish
+from flexgrasp.search.finishing import close_fingers, finish, reach_grasp
 from flexgrasp.search.flex import flex_search
+from flexgrasp.search.losses import hand_match_loss, obstacle_intersection_loss
 from flexgrasp.search.problem import GraspProblem
 
 SMALL = [
@@ -37,10 +38,19 @@ def models():
 
 
 @pytest.fixture(scope="module")
-def searched(models):
-    """A small search on the demo scene, and its kept candidates."""
+def searched_once(models):
     problem = GraspProblem(load_scene(DEMO_SCENE), models, Config().with_overrides(SMALL))
     return problem, flex_search(problem).candidates
+
+
+@pytest.fixture
+def searched(searched_once):
+    """A small search on the demo scene, and its kept candidates (the problem's finishing
+    settings as they were after each test)."""
+    problem, cand = searched_once
+    kept = problem.cfg, problem.reach_steps, problem.contact_steps
+    yield problem, cand
+    problem.cfg, problem.reach_steps, problem.contact_steps = kept
 
 
 def _apart_mm(ev, body) -> np.ndarray:
@@ -68,13 +78,18 @@ def test_each_ablation_owns_its_finishing_steps(models, ablation, reach, contact
         assert all(problem.weights[t] == 0 for t in ("free_arm", "balance", "flat_feet", "effort"))
 
 
-def test_reach_brings_the_body_hand_onto_the_grasp(searched):
+# the most a joint turns: Adam moves each axis-angle component by about lr a step at most
+# (90 steps of 1 mrad: ~9 deg); Gauss-Newton's offsets stay within 0.15 rad a component
+@pytest.mark.parametrize(
+    "solver, steps, most_deg", [("adam", 90, 10.0), ("gauss_newton", 30, 15.0)]
+)
+def test_reach_brings_the_body_hand_onto_the_grasp(searched, solver, steps, most_deg):
     problem, cand = searched
     problem.contact_steps = 0
-    steps = problem.reach_steps
     problem.reach_steps = 0
     before, _, _ = finish(problem, cand, None)
     problem.reach_steps = steps
+    problem.cfg = problem.cfg.with_overrides([f"search.reach_solver={solver}"])
     after, searched, timings = finish(problem, cand, None)
     assert torch.equal(searched, before.total)  # what the search chose them by
     a, b = _apart_mm(before, problem.body), _apart_mm(after, problem.body)
@@ -87,16 +102,55 @@ def test_reach_brings_the_body_hand_onto_the_grasp(searched):
     )
     stuck = (problem.obstacle_sd(before.vertices[:, arm_ids]) < 0).any(1).numpy()
     assert b.mean() < a.mean() - 1.0 and ((b < a + 1.0) | stuck).all(), (a, b, stuck)
-    # only the right arm moved, by offsets of a few degrees per joint: Adam moves each of the
-    # three axis-angle components by about lr a step at most (90 steps of 1 mrad: ~9 deg)
+    # only the right arm moved, by offsets of a few degrees per joint
     arm = problem.body.right_arm_joints
     others = np.setdiff1d(np.arange(problem.body.num_body_joints), arm)
     assert torch.equal(after.body_pose[:, others], before.body_pose[:, others])
     moved = (after.body_pose[:, arm] - before.body_pose[:, arm]).norm(dim=-1)
-    assert 0 < float(moved.max()) < np.deg2rad(10)
+    assert 0 < float(moved.max()) < np.deg2rad(most_deg)
     # the pose-ground prior's orientation and the floor contact are kept
     assert torch.equal(after.global_orient, before.global_orient)
     assert float(after.vertices[..., 2].amin(1).abs().max()) < 1e-5
+
+
+def test_gauss_newton_reach_ends_lower_than_adam(searched):
+    """30 Gauss-Newton steps end on a lower reach loss than 90 of Adam's on the whole (the same
+    loss: hand-matching, obstacles, joint limits), and on none much higher (a hand held by an
+    obstacle may end a little further)."""
+    problem, cand = searched
+    problem.contact_steps = 0
+    problem.reach_steps = 0
+    before, _, _ = finish(problem, cand, None)
+    ends = {}
+    for solver, steps in (("adam", 90), ("gauss_newton", 30)):
+        problem.cfg = problem.cfg.with_overrides([f"search.reach_solver={solver}"])
+        problem.reach_steps = steps
+        offset = reach_grasp(problem, cand, before)
+        ends[solver] = (_reach_loss(problem, before, offset), offset)
+    (adam, _), (newton, offset) = ends["adam"], ends["gauss_newton"]
+    assert (newton <= 1.1 * adam + 1e-4).all(), (adam, newton)
+    assert float(newton.mean()) < float(adam.mean())
+    assert torch.isfinite(offset).all()
+    assert offset.shape == (len(cand), len(problem.reach_joints), 3)
+
+
+def _reach_loss(problem, ev, offset) -> torch.Tensor:
+    """(B,) the reach step's loss with the arm joints turned by ``offset``."""
+    w, body = problem.weights, problem.body
+    pose = ev.body_pose.detach().clone()
+    pose[:, problem.reach_joints] += offset
+    with torch.no_grad():
+        out = body(
+            pose,
+            global_orient=ev.global_orient,
+            right_hand_pose=ev.hand_rotmat,
+            vertex_ids=problem.search_ids,
+        )
+        verts = out.vertices + ev.transl[:, None]
+        target = ev.grasp_vertices[:, problem.hand_model_ids]
+        apart = hand_match_loss(verts[:, problem.pos_hand], target, problem.hand_weights)
+        inside = obstacle_intersection_loss(problem.obstacle_sd(verts))
+        return w["hand_match"] * apart + w["obstacle_inter"] * inside + body.limits.penalty(pose)
 
 
 @pytest.fixture(scope="module")
