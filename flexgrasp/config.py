@@ -635,6 +635,10 @@ class Preset(StrEnum):
 #: the halving stops at 32, the best 16 kept after the last iteration (a pool of 2: hands
 #: 8.8 -> 7.3 mm, the rest within noise). Session 25, seeds 0-2: 150 reach steps (~0.4 s) took
 #: the hands from 4.3 to 3.8 mm apart (the paper's settings: 3.8 mm), the rest unchanged.
+#: Session 26, seeds 0-2: the reach by 30 Gauss-Newton steps (~0.3 s against ~0.7 s for 150
+#: of Adam's): hands 3.8 -> 3.4 mm apart, the rest as it was. 200 or 225 iterations (50 or 25
+#: fewer after the learning-rate drop) saved ~1 or ~0.5 s more but left 2 points fewer
+#: plausible humans (77.7 and 78.0 against 79.7 %: the free hand held up, wide stances).
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "fast": {
@@ -647,7 +651,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "search.lr_z": 1.5e-3,
         "search.lr_mlp": 1.5e-4,
         "search.one_hand_final_pool": 2,
-        "search.reach_steps": 150,
+        "search.reach_solver": "gauss_newton",
+        "search.reach_steps": 30,
         "geometry.sdf_voxel_m": 0.015,
     },
 }

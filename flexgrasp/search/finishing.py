@@ -311,13 +311,13 @@ _GN_JACOBIAN_EVERY = 3
 
 
 def reach_grasp_gauss_newton(problem: GraspProblem, ev: Evaluation, iters: int) -> torch.Tensor:
-    """:func:`reach_grasp`'s offsets by ``iters`` damped Gauss-Newton steps on the same loss
-    (hand-matching, obstacle and joint-limit terms, the search's weights and vertex subsets)
-    instead of Adam's small steps. The L1 terms (the hand's mean distance, the mean depth
-    inside obstacles) are majorized by quadratics tight at the current offsets (iteratively
-    reweighted least squares); the vertices' Jacobian by finite differences, the bodies and
-    their perturbed copies posed in one batch; a step is kept per body only where the loss
-    falls, else the damping grows (Levenberg-Marquardt)."""
+    """:func:`reach_grasp`'s offsets (B, Ja, 3) radians after ``iters`` damped Gauss-Newton
+    steps on the same loss (hand-matching, obstacle and joint-limit terms, the search's
+    weights and vertex subsets). The L1 terms are majorized by quadratics at the current
+    offsets (iteratively reweighted least squares); the vertices' Jacobian comes from finite
+    differences every ``_GN_JACOBIAN_EVERY`` steps; a body keeps a step only where its loss
+    falls, else its damping grows (Levenberg-Marquardt); each offset component stays within
+    ``_GN_MAX_OFFSET_RAD``. docs/method.md, "Finishing steps"."""
     body, w = problem.body, problem.weights
     arm = problem.reach_joints
     pose0 = ev.body_pose.detach()
@@ -412,7 +412,9 @@ def reach_grasp_gauss_newton(problem: GraspProblem, ev: Evaluation, iters: int) 
             g = g * free
             diag = a.diagonal(dim1=1, dim2=2)
             lhs = a + torch.diag_embed(damping[:, None] * diag + 1e-9)
-            step = -torch.linalg.solve(lhs, g[..., None])[..., 0]
+            # solve_ex: a body whose system is singular or not finite gets no step (it raises
+            # nothing; the step is refused below or zeroed here)
+            step = -torch.linalg.solve_ex(lhs, g[..., None])[0][..., 0].nan_to_num(0.0, 0.0, 0.0)
             trial = theta + step.clamp(-_GN_MAX_STEP_RAD, _GN_MAX_STEP_RAD)
             trial = trial.clamp(-_GN_MAX_OFFSET_RAD, _GN_MAX_OFFSET_RAD)
             pose_t, x_t = pose_and_vertices(trial, every)
