@@ -124,6 +124,133 @@ def reach_grasp(problem: GraspProblem, c: Candidates, ev: Evaluation) -> torch.T
     return offset.detach()
 
 
+#: the Gauss-Newton reach's finite-difference step (radians): the hand moves ~0.5 mm, far
+#: above float32's resolution a metre from the origin (~0.1 um), far below the arm's arcs
+_FD_RAD = 1e-3
+#: an L1 term's residuals below this (m) weigh as if this far (IRLS: weight 1 / |r|; the
+#: quadratic s^2 / (2 f) + f / 2 still lies above |s|). The hands' distances are closed to a
+#: tenth of a millimetre; the depths' floor is wider, or the vertices just inside weigh so
+#: much that they pin the arm where it is (a hand held by a board stayed 3-5 mm further
+#: than Adam's after 30-60 steps)
+_IRLS_FLOOR_M = 1e-4
+_IRLS_DEPTH_FLOOR_M = 1e-3
+#: the most a Gauss-Newton step turns a joint component (radians): the linearization's reach
+_GN_MAX_STEP_RAD = 0.05
+#: the most the Gauss-Newton reach turns a joint component in all (radians): the range 150
+#: of Adam's 1 mrad steps cover. The reach closes the search's last gaps; it does not
+#: re-pose the arm (the pose prior does not see it)
+_GN_MAX_OFFSET_RAD = 0.15
+#: Gauss-Newton steps per finite-difference Jacobian
+_GN_JACOBIAN_EVERY = 3
+
+
+def reach_grasp_gauss_newton(problem: GraspProblem, ev: Evaluation, iters: int) -> torch.Tensor:
+    """:func:`reach_grasp`'s offsets (B, Ja, 3) radians after ``iters`` damped Gauss-Newton
+    steps on the same loss (hand-matching, obstacle and joint-limit terms, the search's
+    weights and vertex subsets). The L1 terms are majorized by quadratics at the current
+    offsets (iteratively reweighted least squares); the vertices' Jacobian comes from finite
+    differences every ``_GN_JACOBIAN_EVERY`` steps; a body keeps a step only where its loss
+    falls, else its damping grows (Levenberg-Marquardt); each offset component stays within
+    ``_GN_MAX_OFFSET_RAD``. docs/method.md, "Finishing steps"."""
+    body, w = problem.body, problem.weights
+    arm = problem.reach_joints
+    pose0 = ev.body_pose.detach()
+    b, n = len(pose0), 3 * len(arm)
+    if problem.two_handed:
+        raise ValueError("the Gauss-Newton reach moves one arm; two hands take Adam's steps")
+    fingers = ev.hand_rotmat.detach()
+    at, target = problem.pos_hand, ev.grasp_vertices.detach()[:, problem.hand_model_ids]
+    hand_w = problem.hand_weights / problem.hand_weights.sum()
+    ids = problem.search_ids
+    share = torch.full((len(ids),), 1.0 / len(ids), device=pose0.device)  # the term's mean
+    limits = body.limits
+    lo = hi = None
+    if limits is not None:
+        lo = limits.lower.to(pose0)[arm].reshape(-1)
+        hi = limits.upper.to(pose0)[arm].reshape(-1)
+
+    def pose_and_vertices(theta: torch.Tensor, rows: torch.Tensor):
+        pose = pose0[rows].clone()
+        pose[:, arm] = pose[:, arm] + theta.reshape(len(rows), len(arm), 3)
+        out = body(
+            pose,
+            global_orient=ev.global_orient[rows],
+            right_hand_pose=fingers[rows],
+            vertex_ids=ids,
+        )
+        return pose, out.vertices + ev.transl[rows][:, None]
+
+    def loss_of(pose, verts, sd) -> torch.Tensor:
+        total = w["hand_match"] * hand_match_loss(verts[:, at], target, problem.hand_weights)
+        total = total + w["obstacle_inter"] * (torch.relu(-sd) * share).sum(1)
+        if limits is not None:
+            total = total + limits.penalty(pose)
+        return total
+
+    def obstacle(verts):
+        if problem.obstacle_grid is None:
+            ones = verts.new_ones(verts.shape[:-1])
+            return ones, torch.zeros_like(verts)
+        sd, grad = problem.obstacle_grid.value_and_grad(verts.reshape(-1, 3))
+        return sd.reshape(verts.shape[:-1]), grad.reshape(verts.shape)
+
+    every = torch.arange(b, device=pose0.device)
+    probes = _FD_RAD * torch.eye(n, device=pose0.device)  # (n, n)
+    theta = torch.zeros(b, n, device=pose0.device)
+    damping = torch.full((b,), 1e-3, device=pose0.device)
+    with torch.no_grad():
+        pose, x0 = pose_and_vertices(theta, every)
+        sd, grad = obstacle(x0)
+        current = loss_of(pose, x0, sd)
+        for it in range(iters):
+            if it % _GN_JACOBIAN_EVERY == 0:  # the arm moves little between: the chord method
+                rows = every.repeat_interleave(n)
+                _, x = pose_and_vertices((theta[:, None] + probes).reshape(-1, n), rows)
+                jac = (x.reshape(b, n, *x.shape[1:]) - x0[:, None]) / _FD_RAD  # (B, n, V, 3)
+            # w * sum_h c_h |d_h| majorized by w * sum_h c_h |d_h|^2 / (2 |d_h,now|)
+            d = x0[:, at] - target
+            c = w["hand_match"] * hand_w / d.norm(dim=-1).clamp_min(_IRLS_FLOOR_M)
+            jh = jac[:, :, at]
+            a = torch.einsum("bnhk,bh,bmhk->bnm", jh, c, jh)
+            g = torch.einsum("bnhk,bh,bhk->bn", jh, c, d)
+            # the vertices inside (sd < 0): w * mean |sd| majorized the same way
+            js = torch.einsum("bnvk,bvk->bnv", jac, grad)
+            c = w["obstacle_inter"] * share * (sd < 0) / sd.abs().clamp_min(_IRLS_DEPTH_FLOOR_M)
+            a = a + torch.einsum("bnv,bv,bmv->bnm", js, c, js)
+            g = g + torch.einsum("bnv,bv,bv->bn", js, c, sd)
+            if limits is not None:  # sum of squared violations: exactly quadratic
+                p = pose[:, arm].reshape(b, -1)
+                r = torch.where(p < lo, p - lo, torch.where(p > hi, p - hi, torch.zeros_like(p)))
+                a = a + torch.diag_embed(2.0 * (r != 0).to(r))
+                g = g + 2.0 * r
+            # components held at the offsets' bound whose descent points further out stay
+            # there (projected Gauss-Newton: they leave the system as fixed variables)
+            held = (theta.abs() >= _GN_MAX_OFFSET_RAD - 1e-6) & (g * theta < 0)
+            free = (~held).to(a)
+            a = a * free[:, :, None] * free[:, None, :] + torch.diag_embed(1.0 - free)
+            g = g * free
+            diag = a.diagonal(dim1=1, dim2=2)
+            lhs = a + torch.diag_embed(damping[:, None] * diag + 1e-9)
+            # solve_ex: a body whose system is singular or not finite gets no step (it raises
+            # nothing; the step is refused below or zeroed here)
+            step = -torch.linalg.solve_ex(lhs, g[..., None])[0][..., 0].nan_to_num(0.0, 0.0, 0.0)
+            trial = theta + step.clamp(-_GN_MAX_STEP_RAD, _GN_MAX_STEP_RAD)
+            trial = trial.clamp(-_GN_MAX_OFFSET_RAD, _GN_MAX_OFFSET_RAD)
+            pose_t, x_t = pose_and_vertices(trial, every)
+            sd_t, grad_t = obstacle(x_t)
+            loss_t = loss_of(pose_t, x_t, sd_t)
+            better = loss_t < current
+            keep = better[:, None]
+            theta = torch.where(keep, trial, theta)
+            pose = torch.where(keep[..., None], pose_t, pose)
+            x0 = torch.where(keep[..., None], x_t, x0)
+            sd = torch.where(keep, sd_t, sd)
+            grad = torch.where(keep[..., None], grad_t, grad)
+            current = torch.where(better, loss_t, current)
+            damping = torch.where(better, damping / 3, damping * 5).clamp(1e-6, 1e6)
+    return theta.reshape(b, len(arm), 3)
+
+
 def close_fingers(
     hand: HandModel,
     fingers: torch.Tensor,
@@ -287,146 +414,4 @@ def finish(
     return ev, searched, timings
 
 
-__all__ = ["close_fingers", "finish", "reach_grasp"]
-
-
-#: the Gauss-Newton reach's finite-difference step (radians): the hand moves ~0.5 mm, far
-#: above float32's resolution a metre from the origin (~0.1 um), far below the arm's arcs
-_FD_RAD = 1e-3
-#: an L1 term's residuals below this (m) weigh as if this far (IRLS: weight 1 / |r|; the
-#: quadratic s^2 / (2 f) + f / 2 still lies above |s|). The hands' distances are closed to a
-#: tenth of a millimetre; the depths' floor is wider, or the vertices just inside weigh so
-#: much that they pin the arm where it is (a hand held by a board stayed 3-5 mm further
-#: than Adam's after 30-60 steps)
-_IRLS_FLOOR_M = 1e-4
-_IRLS_DEPTH_FLOOR_M = 1e-3
-#: the most a Gauss-Newton step turns a joint component (radians): the linearization's reach
-_GN_MAX_STEP_RAD = 0.05
-#: the most the Gauss-Newton reach turns a joint component in all (radians): the range 150
-#: of Adam's 1 mrad steps cover. The reach closes the search's last gaps; it does not
-#: re-pose the arm (the pose prior does not see it)
-_GN_MAX_OFFSET_RAD = 0.15
-#: Gauss-Newton steps per finite-difference Jacobian
-_GN_JACOBIAN_EVERY = 3
-
-
-def reach_grasp_gauss_newton(problem: GraspProblem, ev: Evaluation, iters: int) -> torch.Tensor:
-    """:func:`reach_grasp`'s offsets (B, Ja, 3) radians after ``iters`` damped Gauss-Newton
-    steps on the same loss (hand-matching, obstacle and joint-limit terms, the search's
-    weights and vertex subsets). The L1 terms are majorized by quadratics at the current
-    offsets (iteratively reweighted least squares); the vertices' Jacobian comes from finite
-    differences every ``_GN_JACOBIAN_EVERY`` steps; a body keeps a step only where its loss
-    falls, else its damping grows (Levenberg-Marquardt); each offset component stays within
-    ``_GN_MAX_OFFSET_RAD``. docs/method.md, "Finishing steps"."""
-    body, w = problem.body, problem.weights
-    arm = problem.reach_joints
-    pose0 = ev.body_pose.detach()
-    b, n = len(pose0), 3 * len(arm)
-    fingers = ev.hand_rotmat.detach()
-    grasp_hand = ev.grasp_vertices.detach()[:, problem.hand_model_ids]
-    hands = [(problem.pos_hand, grasp_hand)]
-    left_fingers = None
-    if problem.two_handed:
-        left_fingers = ev.left_hand_rotmat.detach()
-        hands.append(
-            (problem.pos_hand_left, ev.left_grasp_vertices.detach()[:, problem.hand_model_ids])
-        )
-    hand_w = problem.hand_weights / problem.hand_weights.sum()
-    n_search, head = len(problem.search_ids), problem.reach_head_ids
-    ids = torch.cat([problem.search_ids, head]) if len(head) else problem.search_ids
-    # each vertex's share of the obstacle term: the search's subset and the head each a mean
-    share = torch.full((len(ids),), 1.0 / n_search, device=pose0.device)
-    if len(head):
-        share[n_search:] = 1.0 / len(head)
-    limits = body.limits
-    lo = hi = None
-    if limits is not None:
-        lo = limits.lower.to(pose0)[arm].reshape(-1)
-        hi = limits.upper.to(pose0)[arm].reshape(-1)
-
-    def pose_and_vertices(theta: torch.Tensor, rows: torch.Tensor):
-        pose = pose0[rows].clone()
-        pose[:, arm] = pose[:, arm] + theta.reshape(len(rows), len(arm), 3)
-        out = body(
-            pose,
-            global_orient=ev.global_orient[rows],
-            right_hand_pose=fingers[rows],
-            vertex_ids=ids,
-            left_hand_pose=None if left_fingers is None else left_fingers[rows],
-        )
-        return pose, out.vertices + ev.transl[rows][:, None]
-
-    def loss_of(pose, verts, sd) -> torch.Tensor:
-        total = sum(
-            w["hand_match"] * hand_match_loss(verts[:, at], target, problem.hand_weights)
-            for at, target in hands
-        )
-        total = total + w["obstacle_inter"] * (torch.relu(-sd) * share).sum(1)
-        if limits is not None:
-            total = total + limits.penalty(pose)
-        return total
-
-    def obstacle(verts):
-        if problem.obstacle_grid is None:
-            ones = verts.new_ones(verts.shape[:-1])
-            return ones, torch.zeros_like(verts)
-        sd, grad = problem.obstacle_grid.value_and_grad(verts.reshape(-1, 3))
-        return sd.reshape(verts.shape[:-1]), grad.reshape(verts.shape)
-
-    every = torch.arange(b, device=pose0.device)
-    probes = _FD_RAD * torch.eye(n, device=pose0.device)  # (n, n)
-    theta = torch.zeros(b, n, device=pose0.device)
-    damping = torch.full((b,), 1e-3, device=pose0.device)
-    with torch.no_grad():
-        pose, x0 = pose_and_vertices(theta, every)
-        sd, grad = obstacle(x0)
-        current = loss_of(pose, x0, sd)
-        for it in range(iters):
-            if it % _GN_JACOBIAN_EVERY == 0:  # the arm moves little between: the chord method
-                rows = every.repeat_interleave(n)
-                _, x = pose_and_vertices((theta[:, None] + probes).reshape(-1, n), rows)
-                jac = (x.reshape(b, n, *x.shape[1:]) - x0[:, None]) / _FD_RAD  # (B, n, V, 3)
-            a = x0.new_zeros(b, n, n)
-            g = x0.new_zeros(b, n)
-            for at, target in hands:  # w * sum_h c_h |d_h| -> w * sum_h c_h |d_h|^2 / (2 |d_h|)
-                d = x0[:, at] - target
-                c = w["hand_match"] * hand_w / d.norm(dim=-1).clamp_min(_IRLS_FLOOR_M)
-                jh = jac[:, :, at]
-                a = a + torch.einsum("bnhk,bh,bmhk->bnm", jh, c, jh)
-                g = g + torch.einsum("bnhk,bh,bhk->bn", jh, c, d)
-            # the vertices inside (sd < 0): w * share * |sd| majorized as the hand's distances
-            js = torch.einsum("bnvk,bvk->bnv", jac, grad)
-            c = w["obstacle_inter"] * share * (sd < 0) / sd.abs().clamp_min(_IRLS_DEPTH_FLOOR_M)
-            a = a + torch.einsum("bnv,bv,bmv->bnm", js, c, js)
-            g = g + torch.einsum("bnv,bv,bv->bn", js, c, sd)
-            if limits is not None:  # sum of squared violations: exactly quadratic
-                p = pose[:, arm].reshape(b, -1)
-                r = torch.where(p < lo, p - lo, torch.where(p > hi, p - hi, torch.zeros_like(p)))
-                a = a + torch.diag_embed(2.0 * (r != 0).to(r))
-                g = g + 2.0 * r
-            # components held at the offsets' bound whose descent points further out stay
-            # there (projected Gauss-Newton: they leave the system as fixed variables)
-            held = (theta.abs() >= _GN_MAX_OFFSET_RAD - 1e-6) & (g * theta < 0)
-            free = (~held).to(a)
-            a = a * free[:, :, None] * free[:, None, :] + torch.diag_embed(1.0 - free)
-            g = g * free
-            diag = a.diagonal(dim1=1, dim2=2)
-            lhs = a + torch.diag_embed(damping[:, None] * diag + 1e-9)
-            # solve_ex: a body whose system is singular or not finite gets no step (it raises
-            # nothing; the step is refused below or zeroed here)
-            step = -torch.linalg.solve_ex(lhs, g[..., None])[0][..., 0].nan_to_num(0.0, 0.0, 0.0)
-            trial = theta + step.clamp(-_GN_MAX_STEP_RAD, _GN_MAX_STEP_RAD)
-            trial = trial.clamp(-_GN_MAX_OFFSET_RAD, _GN_MAX_OFFSET_RAD)
-            pose_t, x_t = pose_and_vertices(trial, every)
-            sd_t, grad_t = obstacle(x_t)
-            loss_t = loss_of(pose_t, x_t, sd_t)
-            better = loss_t < current
-            keep = better[:, None]
-            theta = torch.where(keep, trial, theta)
-            pose = torch.where(keep[..., None], pose_t, pose)
-            x0 = torch.where(keep[..., None], x_t, x0)
-            sd = torch.where(keep, sd_t, sd)
-            grad = torch.where(keep[..., None], grad_t, grad)
-            current = torch.where(better, loss_t, current)
-            damping = torch.where(better, damping / 3, damping * 5).clamp(1e-6, 1e6)
-    return theta.reshape(b, len(arm), 3)
+__all__ = ["close_fingers", "finish", "reach_grasp", "reach_grasp_gauss_newton"]
