@@ -162,7 +162,9 @@ def reach_grasp_gauss_newton(problem: GraspProblem, ev: Evaluation, iters: int) 
     at, target = problem.pos_hand, ev.grasp_vertices.detach()[:, problem.hand_model_ids]
     hand_w = problem.hand_weights / problem.hand_weights.sum()
     ids = problem.search_ids
-    share = torch.full((len(ids),), 1.0 / len(ids), device=pose0.device)  # the term's mean
+    # the obstacle term's mean as weights (obstacle_intersection_loss's mean, summed so): the
+    # IRLS weights below take the same per-vertex share
+    share = torch.full((len(ids),), 1.0 / len(ids), device=pose0.device)
     limits = body.limits
     lo = hi = None
     if limits is not None:
@@ -196,6 +198,7 @@ def reach_grasp_gauss_newton(problem: GraspProblem, ev: Evaluation, iters: int) 
 
     every = torch.arange(b, device=pose0.device)
     probes = _FD_RAD * torch.eye(n, device=pose0.device)  # (n, n)
+    probe_rows = every.repeat_interleave(n)  # the body of each perturbed copy
     theta = torch.zeros(b, n, device=pose0.device)
     damping = torch.full((b,), 1e-3, device=pose0.device)
     with torch.no_grad():
@@ -204,8 +207,7 @@ def reach_grasp_gauss_newton(problem: GraspProblem, ev: Evaluation, iters: int) 
         current = loss_of(pose, x0, sd)
         for it in range(iters):
             if it % _GN_JACOBIAN_EVERY == 0:  # the arm moves little between: the chord method
-                rows = every.repeat_interleave(n)
-                _, x = pose_and_vertices((theta[:, None] + probes).reshape(-1, n), rows)
+                _, x = pose_and_vertices((theta[:, None] + probes).reshape(-1, n), probe_rows)
                 jac = (x.reshape(b, n, *x.shape[1:]) - x0[:, None]) / _FD_RAD  # (B, n, V, 3)
             # w * sum_h c_h |d_h| majorized by w * sum_h c_h |d_h|^2 / (2 |d_h,now|)
             d = x0[:, at] - target
