@@ -12,7 +12,10 @@ models loaded before the clock starts, as a user generating many scenes would. P
 samples), ``prepare_s`` (object code, obstacle distance grid, checks), ``peak_rss_mb``
 (ru_maxrss of the process), ``cpu_utilisation`` (process CPU time / wall time of the
 instance: 2.0 is both cores busy), ``machine_gflops`` (the machine's matrix-product speed just
-before the case: :func:`machine_gflops`) and the quality metrics of result.json.
+before the case: :func:`machine_gflops`), ``instructions_g`` (billions of user-space
+instructions an instance retires, summed over the threads: :class:`timing.Instructions`; the
+same code gives the same count to ~0.1 % however fast the machine runs, so it compares code
+across runs where seconds swing 2-4x) and the quality metrics of result.json.
 
 The last line is one JSON object {"box": {...}, "real": {...}, "fast_box": {...},
 "fast_real": {...}, "real_over_box": R}. Targets on the 2-core CPU (issue "speed on real
@@ -33,7 +36,7 @@ import sys
 import time
 from pathlib import Path
 
-from timing import median_ms  # bench/ is on sys.path when run as a script
+from timing import Instructions, median_ms  # bench/ is on sys.path when run as a script
 
 HERE = Path(__file__).resolve().parent
 CASES = {
@@ -67,6 +70,22 @@ def machine_gflops() -> float:
     return round(2 * 500 * 1040 * 512 / median_ms(lambda: a @ b) / 1e6, 1)
 
 
+def start_warp_pool() -> None:
+    """Start the threads that split Warp's launches now (they start on first use), so that
+    :class:`timing.Instructions` counts them from the first instance on."""
+    import threading
+
+    import torch
+
+    from flexgrasp.geometry.warp_kernels import _pool
+
+    workers = max(1, min(torch.get_num_threads(), 8))
+    if workers > 1:  # a barrier of `workers` parties holds every thread until all have started
+        barrier = threading.Barrier(workers)
+        for f in [_pool(workers).submit(barrier.wait) for _ in range(workers)]:
+            f.result()
+
+
 def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str]) -> dict:
     """One (scene, settings) pair in this process -> its figures."""
     import flexgrasp
@@ -80,12 +99,16 @@ def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str
     models = Models.load(cfg)
     scene = _scene(scene_name)
     gflops = machine_gflops()
-    seconds, prepare, cpu, metrics = [], [], [], []
+    start_warp_pool()
+    counter = Instructions()
+    seconds, prepare, cpu, metrics, instructions = [], [], [], [], []
     for run in range(runs):
         cfg.search.seed = run
         t, c = time.perf_counter(), time.process_time()
+        counter.start()
         result = flexgrasp.grasp(scene, cfg, models=models)
         wall = time.perf_counter() - t
+        instructions.append(counter.stop() / 1e9)
         seconds.append(wall)
         cpu.append((time.process_time() - c) / wall)
         prepare.append(result.info["timings"]["prepare_s"])
@@ -94,7 +117,8 @@ def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str
         print(
             f"  {scene_name} {preset or 'paper'} run {run}: {wall:.1f} s (prepare "
             f"{tm['prepare_s']:.1f}, search {tm['search_s']:.1f}, finalize "
-            f"{tm['finalize_s']:.1f}), cpu {cpu[-1]:.2f}; hands "
+            f"{tm['finalize_s']:.1f}), cpu {cpu[-1]:.2f}, {instructions[-1]:.1f} G "
+            f"instructions; hands "
             f"{result.metrics['hand_match_mm']:.1f} mm, contact "
             f"{result.metrics['obj_contact_pct']:.2f} %, obstacle "
             f"{result.metrics['obst_penet_pct']:.2f} %, plausible "
@@ -109,6 +133,9 @@ def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str
         "cpu_utilisation": round(sum(cpu) / runs, 2),
         "obstacle_faces": sum(len(m.faces) for m in scene.obstacles),
         "machine_gflops": gflops,
+        # the work itself, whatever the machine's speed (None: no perf events here)
+        "instructions_g": round(sum(instructions) / runs, 2) if counter.available else None,
+        "uncounted_threads": counter.new_threads,
         "metrics": mean,
     }
 
@@ -138,7 +165,8 @@ def main() -> None:
             f"{case:>9}: {r['seconds_per_instance']:6.1f} s per instance (prepare "
             f"{r['prepare_s']:.1f} s), cpu {r['cpu_utilisation']:.2f} of 2, peak RSS "
             f"{r['peak_rss_mb']:.0f} MB; {r['obstacle_faces']:,} faces; machine "
-            f"{r['machine_gflops']:.0f} GFLOP/s; hands "
+            f"{r['machine_gflops']:.0f} GFLOP/s, {r['instructions_g'] or float('nan'):.1f} G "
+            f"instructions; hands "
             f"{m['hand_match_mm']:.1f} mm, contact {m['obj_contact_pct']:.2f} %, object "
             f"{m['obj_penet_pct']:.2f} %, obstacle {m['obst_penet_pct']:.2f} %, plausible "
             f"{m['plausible_pct']:.0f} %",
