@@ -44,7 +44,7 @@ def test_many_bodies_match_one_at_a_time():
         assert len(np.unique(l1[0][l1[0] >= 0])) == len(np.unique(labels[b][labels[b] >= 0]))
 
 
-def test_union_find_kernel_matches_scipy():
+def test_components_kernel_matches_scipy():
     from flexgrasp.geometry.graph import largest_components
 
     rng = np.random.default_rng(1)
@@ -62,3 +62,13 @@ def test_union_find_kernel_matches_scipy():
     _, expected = batched_components(halves, keep[:, :9])
     assert np.array_equal(largest_components(halves, keep[:, :9]), expected)
     assert expected[0, :4].all() and not expected[0, 5:].any()
+    # a connected mesh-like graph (a 12 x 12 grid) cut by removed bands and blobs, as bodies
+    # passing through boards are
+    ij = np.arange(144).reshape(12, 12)
+    across = np.stack([ij[:, :-1], ij[:, 1:]], -1).reshape(-1, 2)
+    down = np.stack([ij[:-1], ij[1:]], -1).reshape(-1, 2)
+    grid = rng.permutation(np.concatenate([across, down]))
+    keep = rng.random((200, 144)) > 0.15
+    keep[:50, 60:72] = False  # a band across: two halves
+    _, expected = batched_components(grid, keep)
+    assert np.array_equal(largest_components(grid, keep), expected)

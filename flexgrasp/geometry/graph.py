@@ -53,7 +53,7 @@ def batched_components(edges: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray,
 def largest_components(edges: np.ndarray, keep: np.ndarray) -> np.ndarray:
     """(B, V) bool: each copy's largest component, as ``batched_components(...)[1]``.
 
-    A union-find per copy in a Warp kernel (~4x faster than building the block-diagonal
+    A breadth-first search per copy in a Warp kernel (~5x faster than building the block-diagonal
     sparse graph for 500 bodies); scipy where Warp is not usable."""
     keep = np.asarray(keep, dtype=bool)
     if keep.ndim != 2:

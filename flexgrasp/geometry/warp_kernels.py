@@ -429,78 +429,86 @@ def _components_kernel():
     if wp is None:
         return None
 
-    @wp.func
-    def find(parent: wp.array(dtype=wp.int32), base: int, x: int) -> int:
-        r = int(parent[base + x])
-        while r != x:  # path halving
-            parent[base + x] = parent[base + r]
-            x = int(parent[base + x])
-            r = int(parent[base + x])
-        return wp.int32(x)
-
     @wp.kernel
     def largest_component(
         keep: wp.array2d(dtype=wp.int32),
-        edges: wp.array2d(dtype=wp.int32),
+        offsets: wp.array(dtype=wp.int32),
+        neighbours: wp.array(dtype=wp.int32),
         offset: int,
-        parent: wp.array(dtype=wp.int32),
-        count: wp.array(dtype=wp.int32),
+        label: wp.array(dtype=wp.int32),
+        queue: wp.array(dtype=wp.int32),
         out: wp.array2d(dtype=wp.int32),
     ):
+        # Breadth first from each kept vertex not yet reached, in ascending order: each
+        # component's lowest vertex starts it, so the first of the largest holds the lowest
+        # vertex (the tie rule). Each kept vertex and edge is visited once or twice: ~5x
+        # fewer instructions than a union-find over every edge (its two finds an edge)
         b = wp.tid() + offset
         n = keep.shape[1]
         base = b * n
         for v in range(n):
-            parent[base + v] = wp.int32(v)
-            count[base + v] = wp.int32(0)
-        for e in range(edges.shape[0]):
-            u = int(edges[e, 0])
-            w = int(edges[e, 1])
-            if keep[b, u] != 0 and keep[b, w] != 0:
-                ru = int(find(parent, base, u))
-                rw = int(find(parent, base, w))
-                if ru < rw:  # the smaller vertex id is the root: ties resolve by it
-                    parent[base + rw] = wp.int32(ru)
-                elif rw < ru:
-                    parent[base + ru] = wp.int32(rw)
-        for v in range(n):
-            if keep[b, v] != 0:
-                r = int(find(parent, base, v))
-                count[base + r] = count[base + r] + wp.int32(1)
+            label[base + v] = wp.int32(-1)
         # Warp mutates a variable inside a dynamic loop only if a constructor declared it
         best = int(-1)  # noqa: UP018
         most = int(0)  # noqa: UP018
-        for v in range(n):  # ascending: among equal sizes the component of the lowest vertex
-            if int(count[base + v]) > most:
-                most = int(count[base + v])
-                best = v
+        comp = int(0)  # noqa: UP018
+        for start in range(n):
+            if keep[b, start] != 0 and label[base + start] < 0:
+                label[base + start] = wp.int32(comp)
+                queue[base] = wp.int32(start)
+                head = int(0)  # noqa: UP018
+                tail = int(1)  # noqa: UP018
+                while head < tail:
+                    v = int(queue[base + head])
+                    head = head + 1
+                    for j in range(int(offsets[v]), int(offsets[v + 1])):
+                        u = int(neighbours[j])
+                        if keep[b, u] != 0 and label[base + u] < 0:
+                            label[base + u] = wp.int32(comp)
+                            queue[base + tail] = wp.int32(u)
+                            tail = tail + 1
+                if tail > most:
+                    most = tail
+                    best = comp
+                comp = comp + 1
         for v in range(n):
-            inside = wp.int32(0)
-            if keep[b, v] != 0 and best >= 0:
-                if int(find(parent, base, v)) == best:
-                    inside = wp.int32(1)
-            out[b, v] = inside
+            out[b, v] = wp.where(best >= 0 and label[base + v] == best, 1, 0)
 
     return wp, largest_component
 
 
+@functools.lru_cache(maxsize=8)
+def _adjacency(edges_bytes: bytes, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The graph of ``edges`` (E, 2) int32 (as bytes) over ``n`` vertices as CSR: offsets
+    (n + 1,) and neighbours (2E,), each vertex's in ascending order."""
+    edges = np.frombuffer(edges_bytes, dtype=np.int32).reshape(-1, 2)
+    both = np.concatenate([edges, edges[:, ::-1]])
+    both = both[np.lexsort((both[:, 1], both[:, 0]))]
+    offsets = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(np.bincount(both[:, 0], minlength=n), out=offsets[1:])
+    return torch.from_numpy(offsets), torch.from_numpy(np.ascontiguousarray(both[:, 1]))
+
+
 def largest_component_mask(edges: np.ndarray, keep: np.ndarray) -> np.ndarray | None:
     """(B, V) bool: the vertices of each copy's largest connected component of the graph
-    ``edges`` (E, 2) restricted to its kept vertices ``keep`` (B, V) (union-find, one copy per
-    Warp thread; ties go to the component with the lowest vertex id, as in
-    :func:`flexgrasp.geometry.graph.batched_components`). None where Warp is not usable."""
+    ``edges`` (E, 2) restricted to its kept vertices ``keep`` (B, V) (a breadth-first search
+    per copy, one copy per Warp thread; ties go to the component with the lowest vertex id,
+    as in :func:`flexgrasp.geometry.graph.batched_components`). None where Warp is not
+    usable."""
     compiled = _components_kernel()
     if compiled is None:
         return None
     wp, kernel = compiled
     keep_t = torch.from_numpy(np.ascontiguousarray(keep, dtype=np.int32))
     b, n = keep_t.shape
-    edges_w = wp.from_torch(torch.from_numpy(np.ascontiguousarray(edges, dtype=np.int32)))
-    parent = torch.empty(b * n, dtype=torch.int32)
-    count = torch.empty(b * n, dtype=torch.int32)
+    edges_i = np.ascontiguousarray(edges, dtype=np.int32).reshape(-1, 2)
+    offsets, neighbours = _adjacency(edges_i.tobytes(), n)
+    label = torch.empty(b * n, dtype=torch.int32)
+    queue = torch.empty(b * n, dtype=torch.int32)
     out = torch.empty(b, n, dtype=torch.int32)
-    keep_w, parent_w, count_w, out_w = (wp.from_torch(t) for t in (keep_t, parent, count, out))
-    _launch_rows(wp, kernel, b, [keep_w, edges_w], [parent_w, count_w, out_w], min_items=64)
+    inputs = [wp.from_torch(keep_t), wp.from_torch(offsets), wp.from_torch(neighbours)]
+    outputs = [wp.from_torch(label), wp.from_torch(queue), wp.from_torch(out)]
+    _launch_rows(wp, kernel, b, inputs, outputs, min_items=64)
     return out.numpy().astype(bool)
 
 
