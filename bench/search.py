@@ -79,8 +79,9 @@ def start_warp_pool() -> None:
 
     from flexgrasp.geometry.warp_kernels import _pool
 
-    workers = max(1, min(torch.get_num_threads(), 8))
-    if workers > 1:  # a barrier of `workers` parties holds every thread until all have started
+    # the calling thread runs one chunk of a split launch, the pool the others
+    workers = max(1, min(torch.get_num_threads(), 8)) - 1
+    if workers > 0:  # a barrier of `workers` parties holds every thread until all have started
         barrier = threading.Barrier(workers)
         for f in [_pool(workers).submit(barrier.wait) for _ in range(workers)]:
             f.result()

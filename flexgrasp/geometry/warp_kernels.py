@@ -139,14 +139,16 @@ def _pool(workers: int) -> ThreadPoolExecutor:
 def _launch_split(launch, n: int, min_items: int = _SPLIT_MIN) -> None:
     """Run ``launch(lo, hi)`` over [0, n) in one chunk per torch thread (side by side: Warp
     releases the GIL during a CPU launch), or at once below ``min_items`` items (where the
-    threads' overhead would dominate)."""
+    threads' overhead would dominate). The calling thread runs the first chunk itself rather
+    than waiting for the pool's threads to run them all."""
     workers = max(1, min(torch.get_num_threads(), 8))
     if workers == 1 or n < min_items:
         launch(0, n)
         return
     bounds = np.linspace(0, n, workers + 1).astype(int)
-    pool = _pool(workers)
-    futures = [pool.submit(launch, int(bounds[i]), int(bounds[i + 1])) for i in range(workers)]
+    pool = _pool(workers - 1)
+    futures = [pool.submit(launch, int(bounds[i]), int(bounds[i + 1])) for i in range(1, workers)]
+    launch(int(bounds[0]), int(bounds[1]))
     for f in futures:
         f.result()
 
