@@ -463,14 +463,14 @@ def _components_kernel():
         b = wp.tid() + offset
         n = keep.shape[1]
         base = b * n
-        for v in range(n):
-            label[base + v] = wp.int32(-1)
+        for v in range(n):  # -1: kept, not reached yet; -2: removed (one read an edge below)
+            label[base + v] = wp.where(keep[b, v] != 0, -1, -2)
         # Warp mutates a variable inside a dynamic loop only if a constructor declared it
         best = int(-1)  # noqa: UP018
         most = int(0)  # noqa: UP018
         comp = int(0)  # noqa: UP018
         for start in range(n):
-            if keep[b, start] != 0 and label[base + start] < 0:
+            if label[base + start] == -1:
                 label[base + start] = wp.int32(comp)
                 queue[base] = wp.int32(start)
                 head = int(0)  # noqa: UP018
@@ -480,7 +480,7 @@ def _components_kernel():
                     head = head + 1
                     for j in range(int(offsets[v]), int(offsets[v + 1])):
                         u = int(neighbours[j])
-                        if keep[b, u] != 0 and label[base + u] < 0:
+                        if label[base + u] == -1:
                             label[base + u] = wp.int32(comp)
                             queue[base + tail] = wp.int32(u)
                             tail = tail + 1
