@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from flexgrasp.geometry.graph import batched_components
 
@@ -72,3 +73,13 @@ def test_components_kernel_matches_scipy():
     keep[:50, 60:72] = False  # a band across: two halves
     _, expected = batched_components(grid, keep)
     assert np.array_equal(largest_components(grid, keep), expected)
+
+
+def test_components_refuse_edges_beyond_the_vertices():
+    from flexgrasp.geometry.graph import largest_components
+    from flexgrasp.geometry.warp_kernels import warp_available
+
+    if not warp_available():
+        pytest.skip("the check belongs to the Warp kernel's adjacency")
+    with pytest.raises(ValueError, match="outside 0..4"):
+        largest_components(np.array([[0, 1], [3, 9]]), np.ones((2, 5), dtype=bool))

@@ -53,8 +53,9 @@ def batched_components(edges: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray,
 def largest_components(edges: np.ndarray, keep: np.ndarray) -> np.ndarray:
     """(B, V) bool: each copy's largest component, as ``batched_components(...)[1]``.
 
-    A breadth-first search per copy in a Warp kernel (~5x faster than building the block-diagonal
-    sparse graph for 500 bodies); scipy where Warp is not usable."""
+    A breadth-first search per copy in a Warp kernel (the union-find it replaced was ~4x
+    faster than scipy on the block-diagonal sparse graph of 500 bodies, and the search takes
+    ~1.6x fewer instructions); scipy where Warp is not usable."""
     keep = np.asarray(keep, dtype=bool)
     if keep.ndim != 2:
         raise ValueError(f"keep must be (B, V), got shape {keep.shape}")

@@ -458,8 +458,9 @@ def _components_kernel():
     ):
         # Breadth first from each kept vertex not yet reached, in ascending order: each
         # component's lowest vertex starts it, so the first of the largest holds the lowest
-        # vertex (the tie rule). Each kept vertex and edge is visited once or twice: ~5x
-        # fewer instructions than a union-find over every edge (its two finds an edge)
+        # vertex (the tie rule). Each kept vertex is visited once and each edge twice, one
+        # read each: ~1.6x fewer instructions than a union-find over every edge (two finds
+        # an edge) on the search's bodies
         b = wp.tid() + offset
         n = keep.shape[1]
         base = b * n
@@ -499,6 +500,8 @@ def _adjacency(edges_bytes: bytes, n: int) -> tuple[torch.Tensor, torch.Tensor]:
     """The graph of ``edges`` (E, 2) int32 (as bytes) over ``n`` vertices as CSR: offsets
     (n + 1,) and neighbours (2E,), each vertex's in ascending order."""
     edges = np.frombuffer(edges_bytes, dtype=np.int32).reshape(-1, 2)
+    if len(edges) and (edges.min() < 0 or edges.max() >= n):
+        raise ValueError(f"edges name vertices outside 0..{n - 1} (keep has {n} columns)")
     both = np.concatenate([edges, edges[:, ::-1]])
     both = both[np.lexsort((both[:, 1], both[:, 0]))]
     offsets = np.zeros(n + 1, dtype=np.int32)
