@@ -41,7 +41,10 @@ class Instructions:
         self._fds: dict[int, int] = {}
         self._base: dict[int, int] = {}
         self.new_threads = 0
-        self.available = self._open(os.getpid()) is not None
+        probe = self._open(os.getpid())
+        self.available = probe is not None
+        if probe is not None:
+            os.close(probe)
 
     def _open(self, tid: int) -> int | None:
         import ctypes
