@@ -229,12 +229,14 @@ def test_band_shares_winding_numbers_between_neighbours(monkeypatch):
     winding numbers; on the open shelf at most 1 in 10,000 samples takes another side."""
     import flexgrasp.geometry.sdf as sdf_module
 
-    band_values, query = sdf_module._band_values, ExactSDF.query
+    band_values, inside_at = sdf_module._band_values, ExactSDF.inside_at
     for meshes, closed in ((_cabinet(True), True), (_open_shelf(), False)):
         sdf = ExactSDF(meshes, margin_m=MARGIN)
-        queried: list[int] = []
+        queried: list[int] = []  # the samples given their own winding numbers
         monkeypatch.setattr(
-            ExactSDF, "query", lambda s, p, n=queried: n.append(len(p)) or query(s, p)
+            ExactSDF,
+            "inside_at",
+            lambda s, p, d, n=queried: n.append(len(p)) or inside_at(s, p, d),
         )
         shared = SDFGrid.from_exact(sdf, voxel_m=0.01).values
         n_shared, queried[:] = sum(queried), []
@@ -339,3 +341,19 @@ def test_one_closed_body_takes_the_cheaper_pseudo_normal_sign():
     ):
         sdf = ExactSDF(kept, margin_m=0.0, sign="auto")
         assert sdf.bvh is not None and not sdf.normal_sign
+
+
+def test_inside_at_gives_the_side_query_gives():
+    # an open box (its top face removed) in two overlapping parts, a margin, and points on
+    # its faces, its vertices and in free space, off and on the holes' rim
+    box = trimesh.creation.box((1, 1, 1))
+    open_box = trimesh.Trimesh(box.vertices, box.faces[box.face_normals[:, 2] < 0.5])
+    other = trimesh.creation.box((0.6, 0.6, 0.6))
+    other.apply_translation((0.4, 0.1, 0.0))
+    sdf = ExactSDF([open_box, other], margin_m=0.005)
+    rng = np.random.default_rng(3)
+    on_faces, _ = trimesh.sample.sample_surface(open_box, 500, seed=3)
+    pts = np.concatenate([rng.uniform(-0.8, 0.8, (3000, 3)), on_faces, open_box.vertices])
+    expected = sdf.query(pts)[0] + sdf.margin_m < 0
+    assert 0 < expected.sum() < len(pts)
+    assert np.array_equal(sdf.inside_at(pts, sdf.unsigned_distance(pts)), expected)

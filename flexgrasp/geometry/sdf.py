@@ -64,6 +64,11 @@ def _sign_check_points(meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh]) -> n
     return np.concatenate([around, box])
 
 
+#: distances (m) below which :meth:`ExactSDF.inside_at` takes a point to be on the surface:
+#: far above the float32 error of a closest point a few metres from the origin (~1e-7 m)
+_ON_SURFACE_M = 1e-6
+
+
 class ExactSDF:
     """Exact signed distance to the union of meshes, thickened by ``margin_m``.
 
@@ -144,6 +149,24 @@ class ExactSDF:
         sd[ok] = np.where(inside, -dist, dist) - self.margin_m
         closest[ok] = near
         return sd, closest
+
+    def inside_at(self, points: np.ndarray, dist: np.ndarray) -> np.ndarray:
+        """(N,) bool: where :meth:`query` puts points (N, 3) finite inside (its signed distance
+        plus the margin below 0), given their distances ``dist`` (N,) to the surface itself
+        (:meth:`unsigned_distance`). The side alone, without the closest points that
+        :meth:`query` finds again (the winding number is most of a query's cost, but not all)."""
+        p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        if self.bvh is None or self.normal_sign:
+            return self.query(p)[0] + self.margin_m < 0
+        # on the surface, query's own closest point decides (its (-d - m) + m < 0 is false
+        # where its d is 0, and the two kernels' d may differ there by a float32 step);
+        # elsewhere its side is the winding number's
+        on = np.asarray(dist) <= _ON_SURFACE_M
+        out = np.empty(len(p), dtype=bool)
+        out[~on] = self.bvh.inside(p[~on])
+        if on.any():
+            out[on] = self.query(p[on])[0] + self.margin_m < 0
+        return out
 
     def unsigned_distance(self, points: np.ndarray) -> np.ndarray:
         """points (N, 3) finite -> distance (N,) to the surface itself (no margin, no sign)."""
@@ -508,7 +531,7 @@ def _band_values(
 
     def own_sides(which: np.ndarray) -> None:
         if len(which):
-            inside[which] = sdf.query(pts[which])[0] + sdf.margin_m < 0
+            inside[which] = sdf.inside_at(pts[which], dist[which])
 
     unsure = np.flatnonzero(~sure)
     if lattice is None:

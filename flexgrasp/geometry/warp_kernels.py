@@ -323,7 +323,24 @@ def _mesh_kernel():
         out_grad[i] = sign * (p - c) / wp.max(d, 1.0e-12)
         out_winding[i] = winding
 
-    return wp, (closest_point_and_sign, closest_distance, signed_distance_near_grid)
+    # Warp's own winding number (the one mesh_query_point_sign_winding_number takes its side
+    # from), without the closest point that query finds first
+    @wp.func_native("return wp::mesh_query_winding_number(mesh, p, accuracy);")
+    def winding_number(mesh: wp.uint64, p: wp.vec3, accuracy: float) -> float:
+        return wp.float32(0.0)  # never run (the snippet is): it names `wp` for the annotations
+
+    @wp.kernel
+    def winding_inside(
+        mesh: wp.uint64,
+        pts: wp.array(dtype=wp.vec3),
+        accuracy: float,
+        out_inside: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid()
+        out_inside[i] = wp.where(winding_number(mesh, pts[i], accuracy) > 0.5, 1, 0)
+
+    kernels = (closest_point_and_sign, closest_distance, signed_distance_near_grid, winding_inside)
+    return wp, kernels
 
 
 class MeshBVH:
@@ -345,7 +362,9 @@ class MeshBVH:
         compiled = _mesh_kernel()
         if compiled is None:
             raise RuntimeError("Warp is not usable here")
-        wp, (self._kernel, self._distance_kernel, self._near_grid_kernel) = compiled
+        wp, (self._kernel, self._distance_kernel, self._near_grid_kernel, self._inside_kernel) = (
+            compiled
+        )
         self._wp = wp
         self.accuracy = float(accuracy)
         self._points = wp.array(np.asarray(vertices, dtype=np.float32), dtype=wp.vec3, device="cpu")
@@ -396,6 +415,13 @@ class MeshBVH:
         extra = [self.accuracy, int(normal_sign)]
         self._run(self._kernel, points, [dist, inside, closest], min_items=1000, extra=extra)
         return dist.numpy(), inside.numpy().astype(bool), closest.numpy()
+
+    def inside(self, points: np.ndarray) -> np.ndarray:
+        """points (N, 3) finite -> (N,) bool, the generalized winding number above 1/2: the
+        side :meth:`query` gives, without its closest points."""
+        inside = torch.empty(len(np.reshape(points, (-1, 3))), dtype=torch.int32)
+        self._run(self._inside_kernel, points, [inside], min_items=1000, extra=[self.accuracy])
+        return inside.numpy().astype(bool)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """points (N, 3) finite -> unsigned distance (N,) to the closest point: no winding
