@@ -343,7 +343,7 @@ def test_one_closed_body_takes_the_cheaper_pseudo_normal_sign():
         assert sdf.bvh is not None and not sdf.normal_sign
 
 
-def test_inside_at_gives_the_side_query_gives():
+def test_inside_at_gives_the_side_query_gives(monkeypatch):
     # an open box (its top face removed) in two overlapping parts, a margin, and points on
     # its faces, its vertices and in free space, off and on the holes' rim
     box = trimesh.creation.box((1, 1, 1))
@@ -356,4 +356,10 @@ def test_inside_at_gives_the_side_query_gives():
     pts = np.concatenate([rng.uniform(-0.8, 0.8, (3000, 3)), on_faces, open_box.vertices])
     expected = sdf.query(pts)[0] + sdf.margin_m < 0
     assert 0 < expected.sum() < len(pts)
-    assert np.array_equal(sdf.inside_at(pts, sdf.unsigned_distance(pts)), expected)
+    dist = sdf.unsigned_distance(pts)
+    assert np.array_equal(sdf.inside_at(pts, dist), expected)
+    # a Warp without the winding number alone: the full query answers
+    import flexgrasp.geometry.warp_kernels as kernels
+
+    monkeypatch.setattr(kernels, "_winding_kernel", lambda: None)
+    assert np.array_equal(sdf.inside_at(pts, dist), expected)

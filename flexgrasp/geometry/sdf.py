@@ -162,8 +162,11 @@ class ExactSDF:
         # where its d is 0, and the two kernels' d may differ there by a float32 step);
         # elsewhere its side is the winding number's
         on = np.asarray(dist) <= _ON_SURFACE_M
+        off = self.bvh.inside(p[~on])
+        if off is None:  # this Warp has no winding number alone
+            return self.query(p)[0] + self.margin_m < 0
         out = np.empty(len(p), dtype=bool)
-        out[~on] = self.bvh.inside(p[~on])
+        out[~on] = off
         if on.any():
             out[on] = self.query(p[on])[0] + self.margin_m < 0
         return out

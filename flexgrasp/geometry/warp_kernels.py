@@ -323,13 +323,24 @@ def _mesh_kernel():
         out_grad[i] = sign * (p - c) / wp.max(d, 1.0e-12)
         out_winding[i] = winding
 
-    # Warp's own winding number (the one mesh_query_point_sign_winding_number takes its side
-    # from), without the closest point that query finds first
+    return wp, (closest_point_and_sign, closest_distance, signed_distance_near_grid)
+
+
+@functools.cache
+def _winding_kernel():
+    """A kernel of Warp's own winding number alone (the one that
+    ``mesh_query_point_sign_winding_number`` takes its side from, without the closest point
+    that query finds first), through a native snippet: in a module of its own, so that a
+    Warp whose headers lack the function loses this kernel only. None where unusable."""
+    wp = _warp()
+    if wp is None:
+        return None
+
     @wp.func_native("return wp::mesh_query_winding_number(mesh, p, accuracy);")
     def winding_number(mesh: wp.uint64, p: wp.vec3, accuracy: float) -> float:
         return wp.float32(0.0)  # never run (the snippet is): it names `wp` for the annotations
 
-    @wp.kernel
+    @wp.kernel(module="unique")
     def winding_inside(
         mesh: wp.uint64,
         pts: wp.array(dtype=wp.vec3),
@@ -339,8 +350,11 @@ def _mesh_kernel():
         i = wp.tid()
         out_inside[i] = wp.where(winding_number(mesh, pts[i], accuracy) > 0.5, 1, 0)
 
-    kernels = (closest_point_and_sign, closest_distance, signed_distance_near_grid, winding_inside)
-    return wp, kernels
+    try:
+        wp.load_module(winding_inside.module, device="cpu")
+    except Exception:  # noqa: BLE001 - no such native function here: the full query serves
+        return None
+    return winding_inside
 
 
 class MeshBVH:
@@ -362,9 +376,7 @@ class MeshBVH:
         compiled = _mesh_kernel()
         if compiled is None:
             raise RuntimeError("Warp is not usable here")
-        wp, (self._kernel, self._distance_kernel, self._near_grid_kernel, self._inside_kernel) = (
-            compiled
-        )
+        wp, (self._kernel, self._distance_kernel, self._near_grid_kernel) = compiled
         self._wp = wp
         self.accuracy = float(accuracy)
         self._points = wp.array(np.asarray(vertices, dtype=np.float32), dtype=wp.vec3, device="cpu")
@@ -416,11 +428,15 @@ class MeshBVH:
         self._run(self._kernel, points, [dist, inside, closest], min_items=1000, extra=extra)
         return dist.numpy(), inside.numpy().astype(bool), closest.numpy()
 
-    def inside(self, points: np.ndarray) -> np.ndarray:
+    def inside(self, points: np.ndarray) -> np.ndarray | None:
         """points (N, 3) finite -> (N,) bool, the generalized winding number above 1/2: the
-        side :meth:`query` gives, without its closest points."""
+        side :meth:`query` gives, without its closest points. None where this Warp cannot
+        compute it alone (:func:`_winding_kernel`)."""
+        kernel = _winding_kernel()
+        if kernel is None:
+            return None
         inside = torch.empty(len(np.reshape(points, (-1, 3))), dtype=torch.int32)
-        self._run(self._inside_kernel, points, [inside], min_items=1000, extra=[self.accuracy])
+        self._run(kernel, points, [inside], min_items=1000, extra=[self.accuracy])
         return inside.numpy().astype(bool)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
