@@ -70,27 +70,11 @@ def machine_gflops() -> float:
     return round(2 * 500 * 1040 * 512 / median_ms(lambda: a @ b) / 1e6, 1)
 
 
-def start_warp_pool() -> None:
-    """Start the threads that split Warp's launches now (they start on first use), so that
-    :class:`timing.Instructions` counts them from the first instance on."""
-    import threading
-
-    import torch
-
-    from flexgrasp.geometry.warp_kernels import _pool
-
-    # the calling thread runs one chunk of a split launch, the pool the others
-    workers = max(1, min(torch.get_num_threads(), 8)) - 1
-    if workers > 0:  # a barrier of `workers` parties holds every thread until all have started
-        barrier = threading.Barrier(workers)
-        for f in [_pool(workers).submit(barrier.wait) for _ in range(workers)]:
-            f.result()
-
-
 def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str]) -> dict:
     """One (scene, settings) pair in this process -> its figures."""
     import flexgrasp
     from flexgrasp.config import Config
+    from flexgrasp.geometry.warp_kernels import start_split_threads
     from flexgrasp.search import Models
 
     cfg = Config()
@@ -100,7 +84,8 @@ def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str
     models = Models.load(cfg)
     scene = _scene(scene_name)
     gflops = machine_gflops()
-    start_warp_pool()
+    # the threads that split Warp's launches start on first use: now, to be counted
+    start_split_threads()
     counter = Instructions()
     seconds, prepare, cpu, metrics, instructions = [], [], [], [], []
     for run in range(runs):

@@ -40,6 +40,7 @@ class Instructions:
     def __init__(self) -> None:
         self._fds: dict[int, int] = {}
         self._base: dict[int, int] = {}
+        self._attr = self._libc = None  # the event's description and libc, made once
         self.new_threads = 0
         probe = self._open(os.getpid())
         self.available = probe is not None
@@ -49,18 +50,18 @@ class Instructions:
     def _open(self, tid: int) -> int | None:
         import ctypes
 
-        if not sys.platform.startswith("linux"):
-            return None
-        attr = (ctypes.c_uint8 * self._ATTR_SIZE)()
-        # type PERF_TYPE_HARDWARE (0), size, config PERF_COUNT_HW_INSTRUCTIONS (1)
-        struct.pack_into("IIQ", attr, 0, 0, self._ATTR_SIZE, 1)
-        # flags at offset 40: exclude_kernel (bit 5), exclude_hv (bit 6)
-        struct.pack_into("Q", attr, 40, (1 << 5) | (1 << 6))
-        libc = ctypes.CDLL(None, use_errno=True)
+        # perf_event_open's syscall number on this machine, None where there is none
         nr = {"x86_64": 298, "aarch64": 241}.get(platform.machine())
-        if nr is None:
+        if not sys.platform.startswith("linux") or nr is None:
             return None
-        fd = libc.syscall(nr, attr, tid, -1, -1, 0)
+        if self._attr is None:
+            self._libc = ctypes.CDLL(None, use_errno=True)
+            self._attr = (ctypes.c_uint8 * self._ATTR_SIZE)()
+            # type PERF_TYPE_HARDWARE (0), size, config PERF_COUNT_HW_INSTRUCTIONS (1)
+            struct.pack_into("IIQ", self._attr, 0, 0, self._ATTR_SIZE, 1)
+            # flags at offset 40: exclude_kernel (bit 5), exclude_hv (bit 6)
+            struct.pack_into("Q", self._attr, 40, (1 << 5) | (1 << 6))
+        fd = self._libc.syscall(nr, self._attr, tid, -1, -1, 0)
         return fd if fd >= 0 else None
 
     @staticmethod

@@ -16,6 +16,7 @@ Warp compiles the kernel once (~2 s) and caches it on disk (``~/.cache/warp``).
 from __future__ import annotations
 
 import functools
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -141,12 +142,27 @@ def _pool(workers: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="flexgrasp-warp")
 
 
+def _split_workers() -> int:
+    """The chunks a large launch is split into: one per torch thread, at most 8."""
+    return max(1, min(torch.get_num_threads(), 8))
+
+
+def start_split_threads() -> None:
+    """Start now the pool threads that run the chunks of split launches (they start on first
+    use): for a caller counting per-thread work from here on (``bench/search.py``)."""
+    helpers = _split_workers() - 1  # the calling thread runs one chunk itself
+    if helpers > 0:  # a barrier of that many parties holds each thread until all have started
+        barrier = threading.Barrier(helpers)
+        for f in [_pool(helpers).submit(barrier.wait) for _ in range(helpers)]:
+            f.result()
+
+
 def _launch_split(launch, n: int, min_items: int = _SPLIT_MIN) -> None:
     """Run ``launch(lo, hi)`` over [0, n) in one chunk per torch thread (side by side: Warp
     releases the GIL during a CPU launch), or at once below ``min_items`` items (where the
     threads' overhead would dominate). The calling thread runs the first chunk itself rather
     than waiting for the pool's threads to run them all."""
-    workers = max(1, min(torch.get_num_threads(), 8))
+    workers = _split_workers()
     if workers == 1 or n < min_items:
         launch(0, n)
         return
@@ -539,16 +555,20 @@ def _components_kernel():
 
 @functools.lru_cache(maxsize=8)
 def _adjacency(edges_bytes: bytes, n: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The graph of ``edges`` (E, 2) int32 (as bytes) over ``n`` vertices as CSR: offsets
-    (n + 1,) and neighbours (2E,), each vertex's in ascending order."""
+    """The graph of ``edges`` (E, 2) int32 (as bytes) over ``n`` vertices as CSR (scipy's):
+    offsets (n + 1,) and neighbours, each vertex's in ascending order, repeated edges once."""
+    from scipy.sparse import coo_matrix
+
     edges = np.frombuffer(edges_bytes, dtype=np.int32).reshape(-1, 2)
     if len(edges) and (edges.min() < 0 or edges.max() >= n):
         raise ValueError(f"edges name vertices outside 0..{n - 1} (keep has {n} columns)")
-    both = np.concatenate([edges, edges[:, ::-1]])
-    both = both[np.lexsort((both[:, 1], both[:, 0]))]
-    offsets = np.zeros(n + 1, dtype=np.int32)
-    np.cumsum(np.bincount(both[:, 0], minlength=n), out=offsets[1:])
-    return torch.from_numpy(offsets), torch.from_numpy(np.ascontiguousarray(both[:, 1]))
+    rows, cols = np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]]
+    graph = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(n, n)).tocsr()
+    graph.sort_indices()
+    return (
+        torch.from_numpy(graph.indptr.astype(np.int32)),
+        torch.from_numpy(graph.indices.astype(np.int32)),
+    )
 
 
 def largest_component_mask(edges: np.ndarray, keep: np.ndarray) -> np.ndarray | None:
