@@ -22,6 +22,9 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import torch
 
+from flexgrasp.geometry.warp_launch import array
+from flexgrasp.geometry.warp_launch import launch as launch_kernel
+
 #: below this many points a launch is not split (the threads' overhead would dominate)
 _SPLIT_MIN = 20_000
 
@@ -179,7 +182,7 @@ def _launch_rows(wp, kernel, rows: int, inputs: list, outputs: list, min_items: 
     :func:`_launch_split` splits (each chunk's kernel adds ``offset`` to its thread id)."""
 
     def launch(lo: int, hi: int) -> None:
-        wp.launch(kernel, dim=hi - lo, inputs=[*inputs, lo], outputs=outputs, device="cpu")
+        launch_kernel(wp, kernel, hi - lo, [*inputs, lo, *outputs])
 
     if rows:
         _launch_split(launch, rows, min_items=min_items)
@@ -202,27 +205,14 @@ def trilinear_value_grad(
     grad = torch.empty(n, 3, dtype=torch.float32)
     if n == 0:
         return value, grad
-    o = wp.vec3(*[float(x) for x in origin])
+    o = wp.vec3(*origin.tolist())
     nz, ny, nx = values.shape
-    vals = wp.from_torch(values.contiguous().reshape(-1))
+    vals = array(wp, values.contiguous().reshape(-1))
 
     def launch(lo: int, hi: int) -> None:
-        wp.launch(
-            kernel,
-            dim=hi - lo,
-            inputs=[
-                vals,
-                nx,
-                ny,
-                nz,
-                wp.from_torch(pts[lo:hi], dtype=wp.vec3),
-                o,
-                1.0 / voxel,
-                float(voxel),
-            ],
-            outputs=[wp.from_torch(value[lo:hi]), wp.from_torch(grad[lo:hi], dtype=wp.vec3)],
-            device="cpu",
-        )
+        args = [vals, nx, ny, nz, array(wp, pts[lo:hi], wp.vec3), o, 1.0 / voxel, float(voxel)]
+        outputs = [array(wp, value[lo:hi]), array(wp, grad[lo:hi], wp.vec3)]
+        launch_kernel(wp, kernel, hi - lo, args + outputs)
 
     _launch_split(launch, n)
     return value, grad
@@ -414,16 +404,11 @@ class MeshBVH:
         extra = extra or []
 
         def as_warp(t: torch.Tensor):
-            return wp.from_torch(t, dtype=wp.vec3) if t.dim() == 2 else wp.from_torch(t)
+            return array(wp, t, wp.vec3 if t.dim() == 2 else None)
 
         def launch(lo: int, hi: int) -> None:
-            wp.launch(
-                kernel,
-                dim=hi - lo,
-                inputs=[self._mesh.id, wp.from_torch(p[lo:hi], dtype=wp.vec3), *extra],
-                outputs=[as_warp(t[lo:hi]) for t in outputs],
-                device="cpu",
-            )
+            args = [self._mesh.id, array(wp, p[lo:hi], wp.vec3), *extra]
+            launch_kernel(wp, kernel, hi - lo, args + [as_warp(t[lo:hi]) for t in outputs])
 
         if len(p):
             _launch_split(launch, len(p), min_items=min_items)
@@ -481,8 +466,8 @@ class MeshBVH:
         grad = torch.empty(n, 3, dtype=torch.float32)
         winding = torch.zeros(n, dtype=torch.int32)
         extra = [
-            wp.from_torch(values.contiguous()),
-            wp.vec3(*[float(x) for x in origin]),
+            array(wp, values.contiguous()),
+            wp.vec3(*origin.tolist()),
             float(voxel),
             float(margin),
             self.accuracy,
@@ -588,15 +573,10 @@ def largest_component_mask(edges: np.ndarray, keep: np.ndarray) -> np.ndarray | 
     label = torch.empty(b * n, dtype=torch.int32)
     queue = torch.empty(b * n, dtype=torch.int32)
     out = torch.empty(b, n, dtype=torch.int32)
-    inputs = [wp.from_torch(keep_t), wp.from_torch(offsets), wp.from_torch(neighbours)]
-    outputs = [wp.from_torch(label), wp.from_torch(queue), wp.from_torch(out)]
+    inputs = [array(wp, keep_t), array(wp, offsets), array(wp, neighbours)]
+    outputs = [array(wp, label), array(wp, queue), array(wp, out)]
     _launch_rows(wp, kernel, b, inputs, outputs, min_items=64)
     return out.numpy().astype(bool)
-
-
-def _wp_array(wp, t: torch.Tensor, dtype=None):
-    # requires_grad=False: Warp would otherwise look at .grad (a warning on non-leaf tensors)
-    return wp.from_torch(t, dtype=dtype, requires_grad=False)
 
 
 @functools.cache
@@ -659,10 +639,10 @@ def _tree_kernels():
 def _tree_inputs(wp, local, parent, k_rot, k_t) -> list:
     """The arrays both tree kernels start with."""
     return [
-        _wp_array(wp, local, wp.mat33),
-        _wp_array(wp, parent),
-        _wp_array(wp, k_rot, wp.mat33),
-        _wp_array(wp, k_t, wp.vec3),
+        array(wp, local, wp.mat33),
+        array(wp, parent),
+        array(wp, k_rot, wp.mat33),
+        array(wp, k_t, wp.vec3),
     ]
 
 
@@ -674,7 +654,7 @@ class _TreeTransforms(torch.autograd.Function):
         batch, n = local.shape[:2]
         out_r = torch.empty_like(local)
         out_t = local.new_empty(batch, n, 3)
-        outs = [_wp_array(wp, out_r, wp.mat33), _wp_array(wp, out_t, wp.vec3)]
+        outs = [array(wp, out_r, wp.mat33), array(wp, out_t, wp.vec3)]
         inputs = _tree_inputs(wp, local, parent, k_rot, k_t)
         _launch_rows(wp, forward_kernel, batch, inputs, outs, 64)
         ctx.save_for_backward(local, parent, k_rot, k_t, out_r)
@@ -693,11 +673,11 @@ class _TreeTransforms(torch.autograd.Function):
             else grad_t.contiguous().clone()
         )
         out = torch.empty_like(local)
-        inputs = _tree_inputs(wp, local, parent, k_rot, k_t) + [_wp_array(wp, world_r, wp.mat33)]
+        inputs = _tree_inputs(wp, local, parent, k_rot, k_t) + [array(wp, world_r, wp.mat33)]
         outs = [
-            _wp_array(wp, adj_r, wp.mat33),
-            _wp_array(wp, adj_t, wp.vec3),
-            _wp_array(wp, out, wp.mat33),
+            array(wp, adj_r, wp.mat33),
+            array(wp, adj_t, wp.vec3),
+            array(wp, out, wp.mat33),
         ]
         _launch_rows(wp, backward_kernel, batch, inputs, outs, 64)
         return out, None, None, None
