@@ -109,11 +109,11 @@ def _load_anny(rig: str, topology: str):
 class _SkinningMatrix:
     """The skinning GEMM's constant matrix G (K, 4 bones): each vertex has at most four
     bones, so G is ~97 % zeros. On the CPU G and G^T are kept as CSR: the product and its
-    gradient cost ~4x less than dense from a few dozen bodies (500 bodies x 944 vertices:
-    4.4 against 16 ms, forward and backward); a few bodies stay dense (faster there)."""
-
-    #: from this many columns (3 per body) the sparse product wins
-    SPARSE_FROM_COLUMNS = 96
+    gradient cost ~4x less than dense at 500 bodies x 944 vertices (4.4 against 16 ms,
+    forward and backward), and less at any count: 1 / 8 / 32 bodies 0.73 / 1.1 / 4.1 M
+    against 13 / 5.8 / 18 M instructions (one thread), 0.67 / 0.18 / 0.47 against 3.7 / 2.4
+    / 2.5 ms (two). Dense below 32 bodies, as before session 28, cost the finishing steps
+    (16 bodies) ~2 G instructions an instance."""
 
     def __init__(self, dense: torch.Tensor):
         self.dense = dense
@@ -129,11 +129,7 @@ class _SkinningMatrix:
 
     def matmul(self, t: torch.Tensor) -> torch.Tensor:
         """G (K, C) @ t (C, N) -> (K, N), differentiable w.r.t. ``t``."""
-        if (
-            self.sparse is None
-            or t.shape[1] < self.SPARSE_FROM_COLUMNS
-            or t.dtype != self.dense.dtype
-        ):
+        if self.sparse is None or t.dtype != self.dense.dtype:
             return self.dense @ t
         return _SparseProduct.apply(t, self)
 
