@@ -46,7 +46,8 @@ import torch
 from scipy.spatial import cKDTree
 
 from flexgrasp.config import ReachSolver, SearchConfig
-from flexgrasp.geometry.normals import vertex_normals
+from flexgrasp.geometry.normals import incident_faces, vertex_normals_at
+from flexgrasp.geometry.rotations import rotvec_to_rotmat
 from flexgrasp.geometry.sdf import ExactSDF
 from flexgrasp.models import HandModel
 from flexgrasp.search.losses import (
@@ -283,25 +284,31 @@ def close_fingers(
     keep_out = s.w_contact_object_inside > 0
     object_points = torch.as_tensor(object_sdf.vertices).to(start)
     faces = torch.as_tensor(np.asarray(hand.faces), device=start.device)
+    incident = incident_faces(faces, start.shape[1]) if keep_out else None
+    # the reachable vertices' rows in (B * K, 3): one index_select (a boolean mask's index and
+    # its accumulating index_put on the way back were the step's largest operations)
+    reachable_rows = torch.nonzero(reachable.reshape(-1)).squeeze(1)
+    batch = len(start)
     delta = torch.zeros(fingers.shape[:-1], device=fingers.device, requires_grad=True)
     opt = torch.optim.Adam([delta], lr=s.contact_lr)
     for step in range(steps):
-        rot = fingers @ roma.rotvec_to_rotmat(delta)
+        rot = fingers @ rotvec_to_rotmat(delta)
         if keep_out:  # the whole hand: its normals, and a palm the object may cut into
             whole = hand(rot, wrist_rot, wrist_pos).vertices
-            verts = whole[:, ids]
+            verts = whole.index_select(1, ids)
         else:
             verts = hand(rot, wrist_rot, wrist_pos, vertex_ids=ids).vertices
-        points = verts[reachable]
+        points = verts.reshape(-1, 3).index_select(0, reachable_rows)
         if step % _REQUERY_EVERY == 0:
             at, sd_at, normal = _tangent_planes(object_sdf, points)
             if keep_out:
                 owner, near_object, nearest = _nearest_hand_vertices(
                     object_points, whole.detach(), _OBJECT_NEAR_M
                 )
-                # the triangles around those vertices: all that their normals sum, in the
-                # mesh's order (the same sums, for a fraction of the hand's triangles)
-                around = faces[torch.isin(faces, nearest.to(faces.device)).any(1)]
+                # many object points share a nearest vertex: each vertex's normal once; rows
+                # of the hands' vertices in vertex-major order (V * B, 3), the model's layout
+                pairs, pair_of = torch.unique(nearest * batch + owner, return_inverse=True)
+                object_near = object_points[near_object]
         # unreachable vertices stay 3 cm away: no gap, no depth
         sd = verts.new_full(reachable.shape, _REACHABLE_M).masked_scatter(
             reachable, sd_at + ((points - at) * normal).sum(-1)
@@ -309,12 +316,10 @@ def close_fingers(
         depth = penetration_depth_loss(sd) + penetration_depth_loss(obstacle_sd(verts))
         loss = finger_gap_loss(sd, near, s.contact_gap_m) + s.w_contact_penetration * depth
         if keep_out:
+            at_pairs = whole.transpose(0, 1).reshape(-1, 3).index_select(0, pairs)
+            normals = vertex_normals_at(whole, faces, incident, pairs % batch, pairs // batch)
             loss = loss + s.w_contact_object_inside * object_in_hand_loss(
-                object_points[near_object],
-                whole[owner, nearest],
-                vertex_normals(whole, around)[owner, nearest],
-                owner,
-                len(whole),
+                object_near, at_pairs[pair_of], normals[pair_of], owner, batch
             )
         loss = _CONTACT_SCALE * loss + s.w_contact_prior * delta.square().sum((1, 2))
         if limits is not None:
@@ -323,7 +328,7 @@ def close_fingers(
         loss.sum().backward()
         opt.step()
     with torch.no_grad():
-        return fingers @ roma.rotvec_to_rotmat(delta)
+        return fingers @ rotvec_to_rotmat(delta)
 
 
 def _nearest_hand_vertices(
