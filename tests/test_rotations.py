@@ -49,3 +49,28 @@ def test_rotation_zyx_is_the_product_of_the_axis_rotations_with_an_exact_gradien
     ry_rx = axis_rotation(y[:5], 1) @ axis_rotation(x[:5], 0)
     assert torch.equal(rotation_zyx(zero, y[:5], x[:5]), ry_rx)
     assert rotation_zyx(z[0], y[0], x[:4]).shape == (4, 3, 3)  # broadcast
+
+
+def test_the_warp_kernels_give_the_torch_formulas(monkeypatch):
+    """On the CPU in float32 the conversion and its gradient are Warp kernels: the same
+    formulas as the torch reference, on both sides of the series' threshold."""
+    import flexgrasp.geometry.rotations as rotations
+
+    v = torch.cat([_rotvecs(a, 40, torch.float32) for a in (0.0, 1e-6, 0.05, 0.09, 0.11, 1.0, 3)])
+    w = torch.randn(len(v), 3, 3, generator=torch.Generator().manual_seed(2))
+
+    def value_and_grad():
+        x = v.clone().requires_grad_(True)
+        r = rotvec_to_rotmat(x)
+        (r * w).sum().backward()
+        return r.detach(), x.grad
+
+    if rotations.rodrigues(v) is None:
+        import pytest
+
+        pytest.skip("warp is not importable here")
+    fused = value_and_grad()
+    monkeypatch.setattr(rotations, "rodrigues", lambda v, grad=None: None)
+    reference = value_and_grad()
+    assert (fused[0] - reference[0]).abs().max() < 1e-6
+    assert (fused[1] - reference[1]).abs().max() < 1e-5

@@ -10,6 +10,8 @@ from __future__ import annotations
 import roma
 import torch
 
+from flexgrasp.geometry.warp_kernels import rodrigues
+
 # below this angle (radians) the Rodrigues coefficients come from their series, whose
 # next terms are below float32's resolution there (the closed forms lose digits to cancellation)
 _SERIES_RAD = 0.1
@@ -58,10 +60,17 @@ class _Rodrigues(torch.autograd.Function):
     gradient in closed form: one node in the autograd graph where the formula written out in
     torch operations is ~20 forward and ~30 backward nodes, a fixed cost of every search step
     (the search converts the body's joints, the approach and the fingers at each). Element-wise
-    throughout: batched 3x3 products of a few hundred matrices are slow on two threads."""
+    throughout: batched 3x3 products of a few hundred matrices are slow on two threads. On
+    the CPU both ways are one Warp kernel each (:func:`warp_kernels.rodrigues`: 1,056 rotations
+    forward and back 4.6 -> 0.7 M instructions); this torch version is the reference and the
+    path elsewhere."""
 
     @staticmethod
     def forward(ctx, v: torch.Tensor) -> torch.Tensor:
+        fused = rodrigues(v)  # one Warp kernel each way on the CPU (the same formulas)
+        if fused is not None:
+            ctx.save_for_backward(v)
+            return fused
         theta = torch.linalg.vector_norm(v, dim=-1)
         cos, a, b = _rodrigues_coefficients(theta)
         r = (b[:, None] * v)[:, :, None] * v[:, None, :] + _cross_matrix(a[:, None] * v)
@@ -75,6 +84,8 @@ class _Rodrigues(torch.autograd.Function):
         # with [v]x^2 = v v^T - t^2 I, contracted with G = dL/dR term by term; the last is
         # <G [v]x^T + [v]x^T G, [e_i]x>, where [v]x^T G = -[v]x G crosses G's columns with v
         # and G [v]x^T = -G [v]x crosses v with its rows
+        if len(ctx.saved_tensors) == 1:
+            return rodrigues(ctx.saved_tensors[0], grad)
         v, theta, a, b = ctx.saved_tensors
         da, db = _rodrigues_coefficients(theta, derivatives=True)
         s = _skew_part(grad)
