@@ -103,3 +103,27 @@ def test_the_documented_path_gives_the_same_kernels_results(wp, monkeypatch):
     documented = run()
     for x, y in zip(fast, documented, strict=True):
         assert all(torch.equal(p, q) for p, q in zip(x, y, strict=True))
+
+
+def test_a_replay_refuses_arrays_of_another_type_or_dimension(wp):
+    kernel = warp_launch._check_kernel(wp)
+    a, m = torch.zeros(4, 3), torch.zeros(4, 2, 3, 3)
+    k, out = torch.zeros(4, dtype=torch.int32), torch.zeros(4, 3)
+
+    def args(second):
+        return [
+            warp_launch.array(wp, a, wp.vec3),
+            second,
+            warp_launch.array(wp, k),
+            1.0,
+            wp.vec3(0.0, 0.0, 0.0),
+            0,
+            warp_launch.array(wp, out, wp.vec3),
+        ]
+
+    warp_launch.launch(wp, kernel, 4, args(warp_launch.array(wp, m, wp.mat33)))
+    # Warp reads a descriptor as its parameter says: the wrong one must not reach the kernel
+    with pytest.raises(TypeError, match="2D array of mat33"):
+        warp_launch.launch(wp, kernel, 4, args(warp_launch.array(wp, a, wp.vec3)))
+    with pytest.raises(TypeError, match="2D array of mat33"):
+        warp_launch.launch(wp, kernel, 4, args(warp_launch.array(wp, m.reshape(4, 2, 9)[..., 0])))

@@ -85,7 +85,9 @@ def array(wp, t: torch.Tensor, dtype=None):
         )
     if not fast_launches(wp):
         return wp.from_torch(t, dtype=dtype, requires_grad=False)
-    return _describe(t, k)
+    desc = _describe(t, k)
+    desc.dtype = dtype  # for the replay's check against the kernel's parameter
+    return desc
 
 
 def _describe(t: torch.Tensor, k: int):
@@ -117,12 +119,26 @@ class _Replay:
             for arg, param in zip(kernel.adj.args, command.params[1:], strict=True)
         ]
         self.arguments = type("Arguments", (ctypes.Structure,), {"_fields_": fields})
+        # a descriptor carries no element type and Warp checks none: a wrong array would be
+        # read out of bounds, so each call's arrays are checked against the parameters
+        self.arrays = [
+            (i, arg.label, arg.type.dtype, arg.type.ndim)
+            for i, arg in enumerate(kernel.adj.args)
+            if isinstance(command.params[1 + i], _descriptor_type())
+        ]
+        self.key = kernel.key
         self.entry = command.module_exec.get_kernel_hooks(kernel).forward
         # only the bounds and the loaded module are kept: not the first call's tensors
         command.params, command.fwd_args = command.params[:1], None
         self.command = command
 
     def __call__(self, dim: int, args: Sequence[Any]) -> None:
+        for i, label, dtype, ndim in self.arrays:
+            a = args[i]
+            if getattr(a, "ndim", None) != ndim or getattr(a, "dtype", dtype) is not dtype:
+                raise TypeError(
+                    f"kernel {self.key}: '{label}' needs a {ndim}D array of {dtype.__name__}"
+                )
         self.command.set_dim(dim)
         packed = self.arguments(*args)
         self.entry(ctypes.byref(self.command.bounds), ctypes.byref(packed))
