@@ -10,8 +10,9 @@ them on a few thousand points, so that cost was ~2 % of an instance's instructio
   shape, strides), which ``wp.launch`` accepts as it is, without a ``wp.array``;
 - :func:`launch` records one launch per kernel and thread (``wp.launch(record_cmd=True)``) and
   replays it: the launch bounds set for the new size, the arguments packed straight into the
-  kernel's argument structure, and the kernel's entry point called (~100k instructions in
-  all). Warp's own ``invoke`` calls the same entry point, through ctypes, which releases the
+  kernel's argument structure (each array checked against its parameter), and the kernel's
+  entry point called: ~60k instructions, and a trilinear read of 100 points 629k -> 266k in
+  all. Warp's own ``invoke`` calls the same entry point, through ctypes, which releases the
   GIL, so split launches still run side by side.
 
 Both lean on Warp's CPU calling convention rather than on a documented API, so the first use
