@@ -65,12 +65,12 @@ def test_the_warp_kernels_give_the_torch_formulas(monkeypatch):
         (r * w).sum().backward()
         return r.detach(), x.grad
 
-    if rotations.rodrigues(v) is None:
+    if rotations.rodrigues(v, rotations._SERIES_RAD) is None:
         import pytest
 
         pytest.skip("warp is not importable here")
     fused = value_and_grad()
-    monkeypatch.setattr(rotations, "rodrigues", lambda v, grad=None: None)
+    monkeypatch.setattr(rotations, "rodrigues", lambda v, series_rad, grad=None: None)
     reference = value_and_grad()
     assert (fused[0] - reference[0]).abs().max() < 1e-6
     assert (fused[1] - reference[1]).abs().max() < 1e-5

@@ -67,8 +67,9 @@ class _Rodrigues(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, v: torch.Tensor) -> torch.Tensor:
-        fused = rodrigues(v)  # one Warp kernel each way on the CPU (the same formulas)
-        if fused is not None:
+        fused = rodrigues(v, _SERIES_RAD)  # one Warp kernel each way on the CPU
+        ctx.fused = fused is not None
+        if ctx.fused:
             ctx.save_for_backward(v)
             return fused
         theta = torch.linalg.vector_norm(v, dim=-1)
@@ -84,8 +85,8 @@ class _Rodrigues(torch.autograd.Function):
         # with [v]x^2 = v v^T - t^2 I, contracted with G = dL/dR term by term; the last is
         # <G [v]x^T + [v]x^T G, [e_i]x>, where [v]x^T G = -[v]x G crosses G's columns with v
         # and G [v]x^T = -G [v]x crosses v with its rows
-        if len(ctx.saved_tensors) == 1:
-            return rodrigues(ctx.saved_tensors[0], grad)
+        if ctx.fused:
+            return rodrigues(ctx.saved_tensors[0], _SERIES_RAD, grad)
         v, theta, a, b = ctx.saved_tensors
         da, db = _rodrigues_coefficients(theta, derivatives=True)
         s = _skew_part(grad)

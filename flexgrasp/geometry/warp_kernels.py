@@ -712,8 +712,8 @@ def _rodrigues_kernels():
         return None
 
     @wp.func
-    def coefficients(t: float):
-        # as rotations._rodrigues_coefficients: series below 0.1 rad, closed forms above
+    def coefficients(t: float, series_rad: float):
+        # as rotations._rodrigues_coefficients: series below series_rad, closed forms above
         t2 = t * t
         t4 = t2 * t2
         c = wp.cos(t)
@@ -722,22 +722,24 @@ def _rodrigues_kernels():
         b = 0.5 - t2 / 24.0 + t4 / 720.0
         da = -1.0 / 3.0 + t2 / 30.0 - t4 / 840.0
         db = -1.0 / 12.0 + t2 / 180.0 - t4 / 6720.0
-        if t >= 0.1:
+        if t >= series_rad:
             a = s / t
             b = (1.0 - c) / t2
             da = (t * c - s) / (t2 * t)
             db = (t * s - 2.0 * (1.0 - c)) / (t4)
-        return wp.vec4(c, a, b, 0.0), wp.vec2(da, db)
+        return wp.vec3(c, a, b), wp.vec2(da, db)
 
     @wp.func
     def skew_part(m: wp.mat33):
         return wp.vec3(m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1])
 
     @wp.kernel
-    def rodrigues_forward(v: wp.array(dtype=wp.vec3), out: wp.array(dtype=wp.mat33)):
+    def rodrigues_forward(
+        v: wp.array(dtype=wp.vec3), series_rad: float, out: wp.array(dtype=wp.mat33)
+    ):
         i = wp.tid()
         w = v[i]
-        k, _ = coefficients(wp.length(w))
+        k, _ = coefficients(wp.length(w), series_rad)
         aw = k[1] * w
         bw = k[2] * w
         out[i] = wp.mat33(
@@ -754,14 +756,17 @@ def _rodrigues_kernels():
 
     @wp.kernel
     def rodrigues_backward(
-        v: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.mat33), out: wp.array(dtype=wp.vec3)
+        v: wp.array(dtype=wp.vec3),
+        grad: wp.array(dtype=wp.mat33),
+        series_rad: float,
+        out: wp.array(dtype=wp.vec3),
     ):
         # the gradient of rotations._Rodrigues.backward, entry by entry
         i = wp.tid()
         w = v[i]
         g = grad[i]
         t = wp.length(w)
-        k, d = coefficients(t)
+        k, d = coefficients(t, series_rad)
         s = skew_part(g)
         gt = wp.transpose(g)
         # v crossed with G's rows, less v crossed with its columns (as columns)
@@ -776,12 +781,14 @@ def _rodrigues_kernels():
     return wp, rodrigues_forward, rodrigues_backward
 
 
-def rodrigues(v: torch.Tensor, grad: torch.Tensor | None = None) -> torch.Tensor | None:
+def rodrigues(
+    v: torch.Tensor, series_rad: float, grad: torch.Tensor | None = None
+) -> torch.Tensor | None:
     """Rotation vectors v (N, 3) float32 CPU -> rotation matrices (N, 3, 3), or, given the
     loss's gradient (N, 3, 3) w.r.t. them, its gradient (N, 3) w.r.t. v: the formulas of
-    :class:`flexgrasp.geometry.rotations._Rodrigues` in one kernel launch each way, where
-    the torch version runs ~25 operations forward and ~40 back. None where the kernels do not
-    apply (not on the CPU, not float32, no Warp)."""
+    :class:`flexgrasp.geometry.rotations._Rodrigues` (their series below ``series_rad``) in
+    one kernel launch each way, where the torch version runs ~25 operations forward and ~40
+    back. None where the kernels do not apply (not on the CPU, not float32, no Warp)."""
     if v.device.type != "cpu" or v.dtype != torch.float32:
         return None
     compiled = _rodrigues_kernels()
@@ -793,10 +800,11 @@ def rodrigues(v: torch.Tensor, grad: torch.Tensor | None = None) -> torch.Tensor
     # one thread: ~100-200 instructions a row, ~1 ms for the paper's 500 bodies' 33 joints
     if grad is None:
         out = torch.empty(n, 3, 3)
-        launch_kernel(wp, forward_kernel, n, [array(wp, v, wp.vec3), array(wp, out, wp.mat33)])
+        args = [array(wp, v, wp.vec3), float(series_rad), array(wp, out, wp.mat33)]
+        launch_kernel(wp, forward_kernel, n, args)
         return out
     out = torch.empty(n, 3)
     grad = grad.detach().to(torch.float32).contiguous()
-    args = [array(wp, v, wp.vec3), array(wp, grad, wp.mat33), array(wp, out, wp.vec3)]
-    launch_kernel(wp, backward_kernel, n, args)
+    args = [array(wp, v, wp.vec3), array(wp, grad, wp.mat33), float(series_rad)]
+    launch_kernel(wp, backward_kernel, n, [*args, array(wp, out, wp.vec3)])
     return out

@@ -86,13 +86,11 @@ def array(wp, t: torch.Tensor, dtype=None):
         )
     if not fast_launches(wp):
         return wp.from_torch(t, dtype=dtype, requires_grad=False)
-    desc = _describe(t, k)
-    desc.dtype = dtype  # for the replay's check against the kernel's parameter
-    return desc
+    return _describe(t, k, dtype)
 
 
-def _describe(t: torch.Tensor, k: int):
-    """The descriptor of ``t`` whose last ``k`` dimensions make one element."""
+def _describe(t: torch.Tensor, k: int, dtype):
+    """The descriptor of ``t`` whose last ``k`` dimensions make one Warp ``dtype``."""
     desc = _descriptor_type()()
     desc.data = t.data_ptr()
     item = t.element_size()
@@ -102,6 +100,7 @@ def _describe(t: torch.Tensor, k: int):
         desc.shape[i] = t.shape[i]
         desc.strides[i] = t.stride(i) * item
     desc.tensor = t  # Warp holds only the pointer
+    desc.dtype = dtype  # for the replay's check against the kernel's parameter
     return desc
 
 
@@ -136,7 +135,7 @@ class _Replay:
     def __call__(self, dim: int, args: Sequence[Any]) -> None:
         for i, label, dtype, ndim in self.arrays:
             a = args[i]
-            if getattr(a, "ndim", None) != ndim or getattr(a, "dtype", dtype) is not dtype:
+            if getattr(a, "ndim", None) != ndim or getattr(a, "dtype", None) is not dtype:
                 raise TypeError(
                     f"kernel {self.key}: '{label}' needs a {ndim}D array of {dtype.__name__}"
                 )
@@ -215,13 +214,13 @@ def fast_launches(wp) -> bool:
         )
         for dim, offset in ((3, 2), (2, 5), (1, 0), (1, 1)):  # a recording, then replays
             args = [
-                _describe(a, 1),
-                _describe(m, 2),
-                _describe(k, 0),
+                _describe(a, 1, wp.vec3),
+                _describe(m, 2, wp.mat33),
+                _describe(k, 0, wp.int32),
                 0.5,
                 wp.vec3(1.0, 2.0, 3.0),
                 offset,
-                _describe(fast, 1),
+                _describe(fast, 1, wp.vec3),
             ]
             _replay(wp, kernel, dim, args)
         return bool(torch.equal(slow, fast))
