@@ -483,11 +483,71 @@ def mesh_bvh(vertices: np.ndarray, faces: np.ndarray) -> MeshBVH | None:
     return MeshBVH(vertices, faces)
 
 
+#: The breadth-first search of :func:`largest_component_mask` in C++ (a ``wp.func_native``
+#: snippet, compiled by Warp's own compiler like any kernel): Warp's generated code for a
+#: loop whose array indices come from data wraps every index for Python's negative indexing
+#: and goes through its address and load helpers, ~4x the instructions of this loop over
+#: raw pointers (119 bodies of 625 vertices: 23.5 -> 5.4 M instructions, 3.4 -> 1.2 ms).
+#: The arrays are contiguous (the caller makes them so): ``keep`` and ``out`` (B, n) int32,
+#: ``label`` and ``queue`` B * n of scratch.
+_COMPONENTS_SNIPPET = r"""
+    const int n = keep.shape[1];
+    const int* kept = keep.data + (size_t)b * n;
+    const int* off = offsets.data;
+    const int* nb = neighbours.data;
+    int* lab = label.data + (size_t)b * n;
+    int* q = queue.data + (size_t)b * n;
+    int* o = out.data + (size_t)b * n;
+    // -1: kept, not reached yet; -2: removed (one read an edge below)
+    for (int v = 0; v < n; ++v) lab[v] = kept[v] ? -1 : -2;
+    int best = -1, most = 0, comp = 0;
+    // breadth first from each kept vertex not yet reached, in ascending order: each
+    // component's lowest vertex starts it, so the first of the largest holds the lowest
+    // vertex (the tie rule)
+    for (int start = 0; start < n; ++start) {
+        if (lab[start] != -1) continue;
+        lab[start] = comp;
+        q[0] = start;
+        int head = 0, tail = 1;
+        while (head < tail) {
+            const int v = q[head++];
+            for (int j = off[v], end = off[v + 1]; j < end; ++j) {
+                const int u = nb[j];
+                if (lab[u] == -1) {
+                    lab[u] = comp;
+                    q[tail++] = u;
+                }
+            }
+        }
+        if (tail > most) {
+            most = tail;
+            best = comp;
+        }
+        ++comp;
+    }
+    for (int v = 0; v < n; ++v) o[v] = (best >= 0 && lab[v] == best) ? 1 : 0;
+"""
+
+
 @functools.cache
 def _components_kernel():
     wp = _warp()
     if wp is None:
         return None
+
+    @wp.func_native(_COMPONENTS_SNIPPET)
+    def largest_component_of(
+        keep: wp.array2d(dtype=wp.int32),
+        offsets: wp.array(dtype=wp.int32),
+        neighbours: wp.array(dtype=wp.int32),
+        b: int,
+        label: wp.array(dtype=wp.int32),
+        queue: wp.array(dtype=wp.int32),
+        out: wp.array2d(dtype=wp.int32),
+    ):
+        # a stub (the snippet is the body): naming wp keeps it in the closure, where Warp
+        # evaluates the annotations (strings under ``from __future__ import annotations``)
+        wp  # noqa: B018
 
     @wp.kernel
     def largest_component(
@@ -499,41 +559,10 @@ def _components_kernel():
         queue: wp.array(dtype=wp.int32),
         out: wp.array2d(dtype=wp.int32),
     ):
-        # Breadth first from each kept vertex not yet reached, in ascending order: each
-        # component's lowest vertex starts it, so the first of the largest holds the lowest
-        # vertex (the tie rule). Each kept vertex is visited once and each edge twice, one
-        # read each: ~1.6x fewer instructions than a union-find over every edge (two finds
-        # an edge) on the search's bodies
-        b = wp.tid() + offset
-        n = keep.shape[1]
-        base = b * n
-        for v in range(n):  # -1: kept, not reached yet; -2: removed (one read an edge below)
-            label[base + v] = wp.where(keep[b, v] != 0, -1, -2)
-        # Warp mutates a variable inside a dynamic loop only if a constructor declared it
-        best = int(-1)  # noqa: UP018
-        most = int(0)  # noqa: UP018
-        comp = int(0)  # noqa: UP018
-        for start in range(n):
-            if label[base + start] == -1:
-                label[base + start] = wp.int32(comp)
-                queue[base] = wp.int32(start)
-                head = int(0)  # noqa: UP018
-                tail = int(1)  # noqa: UP018
-                while head < tail:
-                    v = int(queue[base + head])
-                    head = head + 1
-                    for j in range(int(offsets[v]), int(offsets[v + 1])):
-                        u = int(neighbours[j])
-                        if label[base + u] == -1:
-                            label[base + u] = wp.int32(comp)
-                            queue[base + tail] = wp.int32(u)
-                            tail = tail + 1
-                if tail > most:
-                    most = tail
-                    best = comp
-                comp = comp + 1
-        for v in range(n):
-            out[b, v] = wp.where(best >= 0 and label[base + v] == best, 1, 0)
+        # one copy per thread: a breadth-first search over its kept vertices (each visited
+        # once, each edge read twice: ~1.6x fewer instructions than a union-find over every
+        # edge, two finds an edge)
+        largest_component_of(keep, offsets, neighbours, wp.tid() + offset, label, queue, out)
 
     return wp, largest_component
 
