@@ -29,7 +29,7 @@ import trimesh
 from scipy.ndimage import distance_transform_edt, find_objects, label
 from scipy.spatial import cKDTree
 
-from flexgrasp.geometry.warp_kernels import MeshBVH, mesh_bvh, trilinear_value_grad
+from flexgrasp.geometry.warp_kernels import MeshBVH, mesh_bvh, scale_rows, trilinear_value_grad
 
 
 def _merge(meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh]) -> tuple[np.ndarray, np.ndarray]:
@@ -646,4 +646,9 @@ class _TrilinearSDF(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_out):
         (grad,) = ctx.saved_tensors
-        return (grad_out.reshape(-1, 1) * grad).to(grad_out.dtype).view(*grad_out.shape, 3), None
+        # the search's 120k points a step: one kernel, where the broadcast product took ~4x
+        # the instructions (the same products, bitwise)
+        scaled = scale_rows(grad_out, grad)
+        if scaled is None:
+            scaled = (grad_out.reshape(-1, 1) * grad).to(grad_out.dtype)
+        return scaled.view(*grad_out.shape, 3), None

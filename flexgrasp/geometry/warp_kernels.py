@@ -13,8 +13,6 @@ tests check that both agree.
 Warp compiles the kernel once (~2 s) and caches it on disk (``~/.cache/warp``).
 """
 
-from __future__ import annotations
-
 import functools
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -53,12 +51,109 @@ def _warp():
     return wp
 
 
+#: Trilinear reads of points [lo, hi) in C++ (``wp.func_native``; why: :data:`_COMPONENTS_SNIPPET`):
+#: the arithmetic of the torch reference in the same order, statement by statement (no
+#: contraction into fused multiply-adds: bitwise the results of the Warp-language kernel it
+#: replaced), over raw pointers: 151 -> 105 instructions a point. The arrays are contiguous:
+#: ``vals`` the lattice flattened (z, y, x), ``pts`` and ``out_grad`` (N, 3), ``out_value`` (N,).
+_TRILINEAR_SNIPPET = r"""
+    const float* lattice = vals.data;
+    const float* p = (const float*)pts.data;
+    float* value_out = out_value.data;
+    float* grad_out = (float*)out_grad.data;
+    const float mx = static_cast<float>(nx - 1);
+    const float my = static_cast<float>(ny - 1);
+    const float mz = static_cast<float>(nz - 1);
+    // one index and two strides for the eight corners
+    const int sy = nx, sz = nx * ny;
+    for (int i = lo; i < hi; ++i) {
+        const float ux = (p[3 * i] - origin[0]) * inv_voxel;
+        const float uy = (p[3 * i + 1] - origin[1]) * inv_voxel;
+        const float uz = (p[3 * i + 2] - origin[2]) * inv_voxel;
+        const float cx = wp::clamp(ux, 0.0f, mx);
+        const float cy = wp::clamp(uy, 0.0f, my);
+        const float cz = wp::clamp(uz, 0.0f, mz);
+        const float ox = ux - cx, oy = uy - cy, oz = uz - cz;
+        const int ix = wp::min(static_cast<int>(wp::floor(cx)), nx - 2);
+        const int iy = wp::min(static_cast<int>(wp::floor(cy)), ny - 2);
+        const int iz = wp::min(static_cast<int>(wp::floor(cz)), nz - 2);
+        const float fx = cx - static_cast<float>(ix);
+        const float fy = cy - static_cast<float>(iy);
+        const float fz = cz - static_cast<float>(iz);
+        const float* c = lattice + ((iz * ny + iy) * nx + ix);
+        const float c000 = c[0], c100 = c[1], c010 = c[sy], c110 = c[sy + 1];
+        const float c001 = c[sz], c101 = c[sz + 1], c011 = c[sz + sy], c111 = c[sz + sy + 1];
+        // x, then y, then z, keeping the partial derivatives; t holds each product on its
+        // own, so that no product and sum fuse
+        const float d00 = c100 - c000, d10 = c110 - c010, d01 = c101 - c001, d11 = c111 - c011;
+        float t;
+        t = fx * d00; const float c00 = c000 + t;
+        t = fx * d10; const float c10 = c010 + t;
+        t = fx * d01; const float c01 = c001 + t;
+        t = fx * d11; const float c11 = c011 + t;
+        const float e0 = c10 - c00, e1 = c11 - c01;
+        t = fy * e0; const float c0 = c00 + t;
+        t = fy * e1; const float c1 = c01 + t;
+        float gz = c1 - c0;
+        t = fz * gz; float value = c0 + t;
+        t = fy * (d10 - d00); const float dx0 = d00 + t;
+        t = fy * (d11 - d01); const float dx1 = d01 + t;
+        t = fz * (dx1 - dx0); float gx = (dx0 + t) * inv_voxel;
+        t = fz * (e1 - e0); float gy = (e0 + t) * inv_voxel;
+        gz = gz * inv_voxel;
+        const float dist = wp::sqrt(ox * ox + oy * oy + oz * oz);
+        if (dist > 0.0f) {
+            // outside the lattice: add the distance to it; clamped axes carry its gradient
+            value = value + dist * voxel;
+            if (ox != 0.0f) gx = ox / dist;
+            if (oy != 0.0f) gy = oy / dist;
+            if (oz != 0.0f) gz = oz / dist;
+        }
+        value_out[i] = value;
+        grad_out[3 * i] = gx;
+        grad_out[3 * i + 1] = gy;
+        grad_out[3 * i + 2] = gz;
+    }
+"""
+
+#: ``out[i] = s[i] * v[i]`` for rows [lo, hi) of (N, 3) vectors: the chain rule of a distance
+#: read, which torch's broadcast product ran at ~35 instructions a row
+_SCALE_ROWS_SNIPPET = r"""
+    const float* scale = s.data;
+    const float* vec = (const float*)v.data;
+    float* o = (float*)out.data;
+    for (int i = lo; i < hi; ++i) {
+        o[3 * i] = scale[i] * vec[3 * i];
+        o[3 * i + 1] = scale[i] * vec[3 * i + 1];
+        o[3 * i + 2] = scale[i] * vec[3 * i + 2];
+    }
+"""
+
+
 @functools.cache
 def _kernel():
-    """The compiled trilinear kernel, or None when Warp cannot be used here."""
+    """The compiled trilinear kernel and the row-scaling kernel (one thread each, over the
+    range it is given), or None when Warp cannot be used here."""
     wp = _warp()
     if wp is None:
         return None
+
+    @wp.func_native(_TRILINEAR_SNIPPET)
+    def trilinear_range(
+        vals: wp.array(dtype=wp.float32),
+        nx: int,
+        ny: int,
+        nz: int,
+        pts: wp.array(dtype=wp.vec3),
+        origin: wp.vec3,
+        inv_voxel: float,
+        voxel: float,
+        lo: int,
+        hi: int,
+        out_value: wp.array(dtype=wp.float32),
+        out_grad: wp.array(dtype=wp.vec3),
+    ):
+        """The snippet is the body."""
 
     @wp.kernel
     def trilinear_value_grad(
@@ -70,70 +165,36 @@ def _kernel():
         origin: wp.vec3,
         inv_voxel: float,
         voxel: float,
+        lo: int,
+        hi: int,
         out_value: wp.array(dtype=wp.float32),
         out_grad: wp.array(dtype=wp.vec3),
     ):
-        i = wp.tid()
-        u = (pts[i] - origin) * inv_voxel
-        cx = wp.clamp(u[0], 0.0, float(nx - 1))
-        cy = wp.clamp(u[1], 0.0, float(ny - 1))
-        cz = wp.clamp(u[2], 0.0, float(nz - 1))
-        ox = u[0] - cx
-        oy = u[1] - cy
-        oz = u[2] - cz
-        ix = wp.min(int(wp.floor(cx)), nx - 2)
-        iy = wp.min(int(wp.floor(cy)), ny - 2)
-        iz = wp.min(int(wp.floor(cz)), nz - 2)
-        fx = cx - float(ix)
-        fy = cy - float(iy)
-        fz = cz - float(iz)
-        # the lattice flattened (z, y, x): one index and two strides for the eight corners,
-        # where each 3D read computed its own address (~12 % of the kernel's instructions)
-        sy = nx
-        sz = nx * ny
-        k = (iz * ny + iy) * nx + ix
-        c000 = vals[k]
-        c100 = vals[k + 1]
-        c010 = vals[k + sy]
-        c110 = vals[k + sy + 1]
-        c001 = vals[k + sz]
-        c101 = vals[k + sz + 1]
-        c011 = vals[k + sz + sy]
-        c111 = vals[k + sz + sy + 1]
-        # x, then y, then z, keeping the partial derivatives (as the torch reference)
-        d00 = c100 - c000
-        d10 = c110 - c010
-        d01 = c101 - c001
-        d11 = c111 - c011
-        c00 = c000 + fx * d00
-        c10 = c010 + fx * d10
-        c01 = c001 + fx * d01
-        c11 = c011 + fx * d11
-        e0 = c10 - c00
-        e1 = c11 - c01
-        c0 = c00 + fy * e0
-        c1 = c01 + fy * e1
-        gz = c1 - c0
-        value = c0 + fz * gz
-        dx0 = d00 + fy * (d10 - d00)
-        dx1 = d01 + fy * (d11 - d01)
-        gx = (dx0 + fz * (dx1 - dx0)) * inv_voxel
-        gy = (e0 + fz * (e1 - e0)) * inv_voxel
-        gz = gz * inv_voxel
-        dist = wp.sqrt(ox * ox + oy * oy + oz * oz)
-        if dist > 0.0:
-            # outside the lattice: add the distance to it; clamped axes carry its gradient
-            value = value + dist * voxel
-            if ox != 0.0:
-                gx = ox / dist
-            if oy != 0.0:
-                gy = oy / dist
-            if oz != 0.0:
-                gz = oz / dist
-        out_value[i] = value
-        out_grad[i] = wp.vec3(gx, gy, gz)
+        trilinear_range(
+            vals, nx, ny, nz, pts, origin, inv_voxel, voxel, lo, hi, out_value, out_grad
+        )
 
-    return wp, trilinear_value_grad
+    @wp.func_native(_SCALE_ROWS_SNIPPET)
+    def scale_range(
+        s: wp.array(dtype=wp.float32),
+        v: wp.array(dtype=wp.vec3),
+        lo: int,
+        hi: int,
+        out: wp.array(dtype=wp.vec3),
+    ):
+        """The snippet is the body."""
+
+    @wp.kernel
+    def scale_rows(
+        s: wp.array(dtype=wp.float32),
+        v: wp.array(dtype=wp.vec3),
+        lo: int,
+        hi: int,
+        out: wp.array(dtype=wp.vec3),
+    ):
+        scale_range(s, v, lo, hi, out)
+
+    return wp, trilinear_value_grad, scale_rows
 
 
 def warp_available() -> bool:
@@ -198,7 +259,7 @@ def trilinear_value_grad(
     compiled = _kernel()
     if compiled is None:
         return None
-    wp, kernel = compiled
+    wp, kernel, _ = compiled
     pts = points.detach().to(torch.float32).contiguous()
     n = len(pts)
     value = torch.empty(n, dtype=torch.float32)
@@ -207,15 +268,38 @@ def trilinear_value_grad(
         return value, grad
     o = wp.vec3(*origin.tolist())
     nz, ny, nx = values.shape
-    vals = array(wp, values.contiguous().reshape(-1))
+    head = [array(wp, values.contiguous().reshape(-1)), nx, ny, nz, array(wp, pts, wp.vec3)]
+    head += [o, 1.0 / voxel, float(voxel)]
+    outputs = [array(wp, value), array(wp, grad, wp.vec3)]
 
     def launch(lo: int, hi: int) -> None:
-        args = [vals, nx, ny, nz, array(wp, pts[lo:hi], wp.vec3), o, 1.0 / voxel, float(voxel)]
-        outputs = [array(wp, value[lo:hi]), array(wp, grad[lo:hi], wp.vec3)]
-        launch_kernel(wp, kernel, hi - lo, args + outputs)
+        launch_kernel(wp, kernel, 1, [*head, lo, hi, *outputs])
 
     _launch_split(launch, n)
     return value, grad
+
+
+def scale_rows(scale: torch.Tensor, vectors: torch.Tensor) -> torch.Tensor | None:
+    """scale (N,), vectors (N, 3), float32 on the CPU -> (N, 3) ``scale[:, None] * vectors``
+    (bitwise), or None where the kernel does not apply (not float32 CPU tensors, no Warp)."""
+    if not (scale.device.type == vectors.device.type == "cpu"):
+        return None
+    if scale.dtype != torch.float32 or vectors.dtype != torch.float32:
+        return None
+    compiled = _kernel()
+    if compiled is None:
+        return None
+    wp, _, kernel = compiled
+    s = scale.detach().reshape(-1).contiguous()
+    v = vectors.detach().reshape(-1, 3).contiguous()
+    out = torch.empty_like(v)
+    args = [array(wp, s), array(wp, v, wp.vec3)]
+
+    def launch(lo: int, hi: int) -> None:
+        launch_kernel(wp, kernel, 1, [*args, lo, hi, array(wp, out, wp.vec3)])
+
+    _launch_split(launch, len(v))
+    return out
 
 
 @functools.cache
@@ -545,9 +629,7 @@ def _components_kernel():
         queue: wp.array(dtype=wp.int32),
         out: wp.array2d(dtype=wp.int32),
     ):
-        # a stub (the snippet is the body): naming wp keeps it in the closure, where Warp
-        # evaluates the annotations (strings under ``from __future__ import annotations``)
-        wp  # noqa: B018
+        """The snippet is the body."""
 
     @wp.kernel
     def largest_component(
