@@ -3,7 +3,7 @@ import math
 import roma
 import torch
 
-from flexgrasp.geometry.rotations import rotvec_to_rotmat
+from flexgrasp.geometry.rotations import rot6d_to_rotmat, rotvec_to_rotmat
 
 
 def _rotvecs(angle: float, n: int = 64, dtype=torch.float64) -> torch.Tensor:
@@ -74,3 +74,46 @@ def test_the_warp_kernels_give_the_torch_formulas(monkeypatch):
     reference = value_and_grad()
     assert (fused[0] - reference[0]).abs().max() < 1e-6
     assert (fused[1] - reference[1]).abs().max() < 1e-5
+
+
+def test_the_gram_schmidt_kernels_give_roma_s_rotations_and_gradients():
+    """On the CPU in float32 the 6D conversion and its gradient are Warp kernels: roma's
+    special Gram-Schmidt to float32 rounding, including inputs far from a rotation's
+    columns (unnormalized, nearly parallel)."""
+    from flexgrasp.geometry.warp_kernels import warp_available
+
+    if not warp_available():
+        import pytest
+
+        pytest.skip("warp is not importable here")
+    gen = torch.Generator().manual_seed(3)
+    x = torch.randn(500, 6, generator=gen) * 3
+    x[:50, 1::2] = x[:50, 0::2] + 0.05 * torch.randn(50, 3, generator=gen)  # b close to a
+    w = torch.randn(500, 3, 3, generator=gen)
+    got, want = x.clone().requires_grad_(True), x.clone().requires_grad_(True)
+    r = rot6d_to_rotmat(got.reshape(50, 10, 6))
+    assert r.shape == (50, 10, 3, 3)
+    ref = roma.special_gramschmidt(want.reshape(-1, 3, 2))
+    assert torch.allclose(r.reshape(-1, 3, 3), ref, atol=1e-6)
+    well = r.reshape(-1, 3, 3)[50:]  # (nearly parallel columns lose orthogonality in float32)
+    assert torch.allclose(well @ well.transpose(1, 2), torch.eye(3).expand_as(well), atol=1e-5)
+    (r.reshape(-1, 3, 3) * w).sum().backward()
+    (ref * w).sum().backward()
+    scale = want.grad.abs().max()
+    assert (got.grad - want.grad).abs().max() < 1e-5 * scale
+
+
+def test_rotate_points_is_the_batched_product():
+    from flexgrasp.geometry.rotations import rotate_points
+
+    gen = torch.Generator().manual_seed(4)
+    pts = torch.randn(64, 3, generator=gen)
+    rot = rotvec_to_rotmat(torch.randn(9, 3, generator=gen)).requires_grad_(True)
+    got = rotate_points(pts, rot)
+    want = pts @ rot.transpose(1, 2)
+    assert got.shape == (9, 64, 3)
+    assert torch.allclose(got, want, atol=1e-6)
+    w = torch.randn(9, 64, 3, generator=gen)
+    (g_got,) = torch.autograd.grad((got * w).sum(), rot)
+    (g_want,) = torch.autograd.grad((want * w).sum(), rot)
+    assert torch.allclose(g_got, g_want, atol=1e-5)

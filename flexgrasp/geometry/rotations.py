@@ -10,7 +10,7 @@ from __future__ import annotations
 import roma
 import torch
 
-from flexgrasp.geometry.warp_kernels import rodrigues
+from flexgrasp.geometry.warp_kernels import gram_schmidt, rodrigues, warp_available
 
 # below this angle (radians) the Rodrigues coefficients come from their series, whose
 # next terms are below float32's resolution there (the closed forms lose digits to cancellation)
@@ -120,9 +120,28 @@ def as_rotmat(rot: torch.Tensor, rotvec_ndim: int) -> torch.Tensor:
     )
 
 
+class _GramSchmidt(torch.autograd.Function):
+    """roma.special_gramschmidt of (N, 6) float32 CPU rows as one Warp kernel each way
+    (:func:`warp_kernels.gram_schmidt`): the grasp prior decodes 16 joints of every
+    candidate at every search step."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(x)
+        return gram_schmidt(x)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        return gram_schmidt(ctx.saved_tensors[0], grad)
+
+
 def rot6d_to_rotmat(x: torch.Tensor) -> torch.Tensor:
     """(..., 6) as VPoser and GrabNet lay it out (the first two columns, row-major (3, 2))
-    -> (..., 3, 3) by Gram-Schmidt; the columns of the result are b1, b2, b1 x b2."""
+    -> (..., 3, 3) by Gram-Schmidt; the columns of the result are b1, b2, b1 x b2. On the
+    CPU in float32 one Warp kernel each way; roma's elsewhere (the same formulas: a test
+    compares them)."""
+    if x.device.type == "cpu" and x.dtype == torch.float32 and warp_available():
+        return _GramSchmidt.apply(x.reshape(-1, 6)).reshape(*x.shape[:-1], 3, 3)
     return roma.special_gramschmidt(x.reshape(*x.shape[:-1], 3, 2))
 
 
@@ -130,6 +149,16 @@ def rotmat_to_rot6d(rot: torch.Tensor) -> torch.Tensor:
     """(..., 3, 3) -> (..., 6): the first two columns, row-major; inverse of
     :func:`rot6d_to_rotmat` on rotations."""
     return rot[..., :2].reshape(*rot.shape[:-2], 6)
+
+
+def rotate_points(points: torch.Tensor, rot: torch.Tensor) -> torch.Tensor:
+    """One point set (P, 3) rotated by each of B rotations (B, 3, 3) -> (B, P, 3), ``points
+    @ rot[b]^T``, as one matrix product (P, 3) @ (3, B * 3): the batched product of the
+    points broadcast to every rotation ran ~2x the instructions (the grasp prior's basis
+    at every search step)."""
+    b = len(rot)
+    stacked = rot.transpose(1, 2).permute(1, 0, 2).reshape(3, b * 3)
+    return (points @ stacked).view(len(points), b, 3).transpose(0, 1)
 
 
 def axis_rotation(angle: torch.Tensor, axis: int) -> torch.Tensor:
@@ -224,6 +253,7 @@ __all__ = [
     "as_rotmat",
     "axis_rotation",
     "rot6d_to_rotmat",
+    "rotate_points",
     "rotmat_to_rot6d",
     "rotation_zyx",
     "rotvec_to_rotmat",

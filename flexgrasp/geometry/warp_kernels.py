@@ -919,3 +919,82 @@ def rodrigues(
     args = [array(wp, v, wp.vec3), array(wp, grad, wp.mat33), float(series_rad)]
     launch_kernel(wp, backward_kernel, n, [*args, array(wp, out, wp.vec3)])
     return out
+
+
+@functools.cache
+def _gram_schmidt_kernels():
+    """Forward and backward kernels of :func:`gram_schmidt`, or None without Warp."""
+    wp = _warp()
+    if wp is None:
+        return None
+
+    @wp.func
+    def frame(x: wp.array2d(dtype=wp.float32), i: int):
+        # the 6D layout (3, 2) row-major: the first column a, the second b
+        a = wp.vec3(x[i, 0], x[i, 2], x[i, 4])
+        b = wp.vec3(x[i, 1], x[i, 3], x[i, 5])
+        n1 = wp.length(a)
+        e1 = a / n1
+        s = wp.dot(e1, b)
+        u = b - s * e1
+        n2 = wp.length(u)
+        return e1, u / n2, b, s, n1, n2
+
+    @wp.kernel
+    def gram_schmidt_forward(x: wp.array2d(dtype=wp.float32), out: wp.array(dtype=wp.mat33)):
+        i = wp.tid()
+        e1, e2, _b, _s, _n1, _n2 = frame(x, i)
+        out[i] = wp.matrix_from_cols(e1, e2, wp.cross(e1, e2))
+
+    @wp.kernel
+    def gram_schmidt_backward(
+        x: wp.array2d(dtype=wp.float32),
+        grad: wp.array(dtype=wp.mat33),
+        out: wp.array2d(dtype=wp.float32),
+    ):
+        # back through e3 = e1 x e2, e2 = u / |u|, u = b - (e1 . b) e1, e1 = a / |a|
+        i = wp.tid()
+        e1, e2, b, s, n1, n2 = frame(x, i)
+        g = grad[i]
+        g1 = wp.vec3(g[0, 0], g[1, 0], g[2, 0])
+        g2 = wp.vec3(g[0, 1], g[1, 1], g[2, 1])
+        g3 = wp.vec3(g[0, 2], g[1, 2], g[2, 2])
+        ge1 = g1 + wp.cross(e2, g3)
+        ge2 = g2 + wp.cross(g3, e1)
+        gu = (ge2 - wp.dot(ge2, e2) * e2) / n2
+        gb = gu - wp.dot(gu, e1) * e1
+        ge1 = ge1 - wp.dot(e1, gu) * b - s * gu
+        ga = (ge1 - wp.dot(ge1, e1) * e1) / n1
+        out[i, 0] = ga[0]
+        out[i, 1] = gb[0]
+        out[i, 2] = ga[1]
+        out[i, 3] = gb[1]
+        out[i, 4] = ga[2]
+        out[i, 5] = gb[2]
+
+    return wp, gram_schmidt_forward, gram_schmidt_backward
+
+
+def gram_schmidt(x: torch.Tensor, grad: torch.Tensor | None = None) -> torch.Tensor | None:
+    """6D rotations x (N, 6) float32 CPU (the first two columns, row-major (3, 2)) -> rotation
+    matrices (N, 3, 3) whose columns are Gram-Schmidt's b1, b2 and b1 x b2 (as
+    ``roma.special_gramschmidt``), or, given the loss's gradient (N, 3, 3) w.r.t. them, its
+    gradient (N, 6) w.r.t. x: one kernel launch each way, where roma's composition runs ~12
+    operations forward and ~25 back. None where the kernels do not apply (not on the CPU,
+    not float32, no Warp)."""
+    if x.device.type != "cpu" or x.dtype != torch.float32:
+        return None
+    compiled = _gram_schmidt_kernels()
+    if compiled is None:
+        return None
+    wp, forward_kernel, backward_kernel = compiled
+    x = x.detach().contiguous()
+    n = len(x)
+    if grad is None:
+        out = torch.empty(n, 3, 3)
+        launch_kernel(wp, forward_kernel, n, [array(wp, x), array(wp, out, wp.mat33)])
+        return out
+    out = torch.empty(n, 6)
+    grad = grad.detach().to(torch.float32).contiguous()
+    launch_kernel(wp, backward_kernel, n, [array(wp, x), array(wp, grad, wp.mat33), array(wp, out)])
+    return out

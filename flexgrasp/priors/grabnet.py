@@ -23,7 +23,12 @@ from torch import nn
 
 from flexgrasp.errors import ModelFileError
 from flexgrasp.geometry.bps import load_bps_basis
-from flexgrasp.geometry.rotations import as_rotmat, rot6d_to_rotmat, rotmat_to_rot6d
+from flexgrasp.geometry.rotations import (
+    as_rotmat,
+    rot6d_to_rotmat,
+    rotate_points,
+    rotmat_to_rot6d,
+)
 from flexgrasp.geometry.sdf import SDFGrid
 from flexgrasp.priors.base import Grasp, GraspPrior
 from flexgrasp.safe_files import load_torch_file
@@ -209,7 +214,7 @@ class GrabNetPrior(GraspPrior):
         refine_iters: int | None = None,
     ):
         """-> rotations (B, J, 3, 3) and translation (B, 3) in the approach frame."""
-        bps = code.distance(self.basis @ alpha_rot.transpose(1, 2))
+        bps = code.distance(rotate_points(self.basis, alpha_rot))
         rot, transl = self.coarse.decode(latent, bps)
         iters = self.refine.n_iters if refine_iters is None else refine_iters
         pose6d = rotmat_to_rot6d(rot).flatten(1)
