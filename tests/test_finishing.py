@@ -211,3 +211,28 @@ def test_object_vertices_are_kept_out_of_the_hand(mug_grasps):
     let_in = _contact_penetration(hand, mug, g, close_fingers(*args, without, 30))
     assert kept_out[:, 1].mean() < 0.7 * let_in[:, 1].mean(), (kept_out, let_in)
     assert kept_out[:, 0].mean() > 0.6 * let_in[:, 0].mean(), (kept_out, let_in)
+
+
+def test_the_reach_jacobian_rows_are_the_vertices_the_arm_moves(searched):
+    """The Gauss-Newton reach's Jacobian has rows only for the vertices the arm joints move:
+    turned arms (from searched poses, not only the rest pose) leave every other row where it
+    was, bit for bit, and the hand's rows are among them."""
+    problem, cand = searched
+    moved = problem.reach_moved_rows
+    assert set(problem.pos_hand.tolist()) <= set(moved.tolist())
+    assert 0 < len(moved) < len(problem.search_ids)
+    still = torch.ones(len(problem.search_ids), dtype=torch.bool)
+    still[moved] = False
+    with torch.no_grad():
+        ev = problem.evaluate(cand, full=False)
+        turned = ev.body_pose.clone()
+        turn = torch.randn(
+            len(cand), len(problem.reach_joints), 3, generator=torch.Generator().manual_seed(5)
+        )
+        turned[:, problem.reach_joints] += 0.3 * turn
+        verts = [
+            problem.body(p, global_orient=ev.global_orient, vertex_ids=problem.search_ids).vertices
+            for p in (ev.body_pose, turned)
+        ]
+    assert torch.equal(verts[0][:, still], verts[1][:, still])
+    assert (verts[0][:, moved] != verts[1][:, moved]).any(-1).float().mean() > 0.99

@@ -220,6 +220,13 @@ def test_exact_refinement_takes_the_side_from_the_lattice():
     assert winding < 0.2 * len(band)  # the lattice decided most sides
     # the grid's own refinement is this one
     assert torch.allclose(grid.value_and_grad(p[band])[0], value)
+    # a bound on the closest-point search changes nothing, whether it holds (the grid's) or
+    # fails for most points (searched again without it)
+    for within in (0.05, 1e-4):
+        bounded = sdf.bvh.signed_distance_near_grid(
+            p[band], grid.values[0, 0], grid.origin, grid.voxel, MARGIN, within
+        )
+        assert torch.equal(bounded[0], value) and torch.equal(bounded[1], grad)
 
 
 def test_band_shares_winding_numbers_between_neighbours(monkeypatch):

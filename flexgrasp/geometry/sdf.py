@@ -495,8 +495,13 @@ class SDFGrid(torch.nn.Module):
         bvh = self.exact.bvh if points.device.type == "cpu" else None
         if bvh is None:
             return self.exact.value_and_grad(points.cpu().numpy())
+        # where the raw surface should be, by the lattice's reading of the thickened one (within
+        # refine_m) and its error (about a cell's diagonal): it bounds the closest-point
+        # search, which returns the same face whatever the bound (a point with no face that
+        # close is searched again without it)
+        within = self.refine_m + self.exact.margin_m + self.voxel * 3**0.5
         value, grad, _ = bvh.signed_distance_near_grid(
-            points, self.values[0, 0], self.origin, self.voxel, self.exact.margin_m
+            points, self.values[0, 0], self.origin, self.voxel, self.exact.margin_m, within
         )
         return value, grad
 

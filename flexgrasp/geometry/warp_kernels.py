@@ -369,6 +369,7 @@ def _mesh_kernel():
         voxel: float,
         margin: float,
         accuracy: float,
+        within: float,
         out_value: wp.array(dtype=wp.float32),
         out_grad: wp.array(dtype=wp.vec3),
         out_winding: wp.array(dtype=wp.int32),
@@ -376,10 +377,14 @@ def _mesh_kernel():
         # The exact distance from the closest point; the side from a lattice corner of the
         # point's cell whose free ball meets the point's (no surface lies between them: the
         # corners hold exact distances near surfaces), else from the winding number (~14x
-        # the closest point's cost)
+        # the closest point's cost). The closest point is searched within ``within`` first
+        # (the hierarchy prunes more: ~2.1k against ~2.9k instructions a point on the demo
+        # cupboard, the same point), then anywhere
         i = wp.tid()
         p = pts[i]
-        q = wp.mesh_query_point_no_sign(mesh, p, 1.0e10)
+        q = wp.mesh_query_point_no_sign(mesh, p, within)
+        if not q.result:
+            q = wp.mesh_query_point_no_sign(mesh, p, 1.0e10)
         if not q.result:  # no face (all degenerate): nothing to be inside of
             out_value[i] = 1.0e10
             out_grad[i] = wp.vec3(0.0, 0.0, 1.0)
@@ -538,12 +543,15 @@ class MeshBVH:
         origin: torch.Tensor,
         voxel: float,
         margin: float,
+        within: float = 1.0e10,
     ) -> tuple[torch.Tensor, torch.Tensor, int]:
         """Exact thickened signed distances (N,) and their gradients (N, 3) at points (N, 3)
         float32 near the surface, the inside/outside side taken from the lattice ``values``
         (D, H, W) (thickened by ``margin``; origin (3,), ``voxel`` metres) wherever a corner
         of the point's cell lies in the point's free ball, else from the winding number.
-        Returns also how many points needed a winding number."""
+        ``within``: the distance (m) to the surface the points are expected within (a bound
+        that speeds the closest-point search; a point further away is searched again without
+        it). Returns also how many points needed a winding number."""
         wp = self._wp
         n = len(points)
         value = torch.empty(n, dtype=torch.float32)
@@ -555,6 +563,7 @@ class MeshBVH:
             float(voxel),
             float(margin),
             self.accuracy,
+            float(within),
         ]
         self._run(self._near_grid_kernel, points, [value, grad, winding], 500, extra)
         return value, grad, int(winding.sum())

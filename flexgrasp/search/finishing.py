@@ -163,6 +163,12 @@ def reach_grasp_gauss_newton(problem: GraspProblem, ev: Evaluation, iters: int) 
     at, target = problem.pos_hand, ev.grasp_vertices.detach()[:, problem.hand_model_ids]
     hand_w = problem.hand_weights / problem.hand_weights.sum()
     ids = problem.search_ids
+    # the Jacobian's rows: the vertices the arm moves (the others' rows are zero, and so
+    # their terms in the normal equations); ~37 % of anny's 944, the hand's among them
+    moved = problem.reach_moved_rows
+    position = torch.full((len(ids),), -1, dtype=torch.long, device=ids.device)
+    position[moved] = torch.arange(len(moved), device=ids.device)
+    at_moved = position[at]
     # the obstacle term's mean as weights (obstacle_intersection_loss's mean, summed so): the
     # IRLS weights below take the same per-vertex share
     share = torch.full((len(ids),), 1.0 / len(ids), device=pose0.device)
@@ -172,14 +178,14 @@ def reach_grasp_gauss_newton(problem: GraspProblem, ev: Evaluation, iters: int) 
         lo = limits.lower.to(pose0)[arm].reshape(-1)
         hi = limits.upper.to(pose0)[arm].reshape(-1)
 
-    def pose_and_vertices(theta: torch.Tensor, rows: torch.Tensor):
+    def pose_and_vertices(theta: torch.Tensor, rows: torch.Tensor, vertex_ids=ids):
         pose = pose0[rows].clone()
         pose[:, arm] = pose[:, arm] + theta.reshape(len(rows), len(arm), 3)
         out = body(
             pose,
             global_orient=ev.global_orient[rows],
             right_hand_pose=fingers[rows],
-            vertex_ids=ids,
+            vertex_ids=vertex_ids,
         )
         return pose, out.vertices + ev.transl[rows][:, None]
 
@@ -208,19 +214,23 @@ def reach_grasp_gauss_newton(problem: GraspProblem, ev: Evaluation, iters: int) 
         current = loss_of(pose, x0, sd)
         for it in range(iters):
             if it % _GN_JACOBIAN_EVERY == 0:  # the arm moves little between: the chord method
-                _, x = pose_and_vertices((theta[:, None] + probes).reshape(-1, n), probe_rows)
-                jac = (x.reshape(b, n, *x.shape[1:]) - x0[:, None]) / _FD_RAD  # (B, n, V, 3)
+                probed = (theta[:, None] + probes).reshape(-1, n)
+                _, x = pose_and_vertices(probed, probe_rows, ids[moved])
+                x = x.reshape(b, n, *x.shape[1:])
+                jac = (x - x0[:, None, moved]) / _FD_RAD  # (B, n, M, 3)
             # w * sum_h c_h |d_h| majorized by w * sum_h c_h |d_h|^2 / (2 |d_h,now|)
             d = x0[:, at] - target
             c = w["hand_match"] * hand_w / d.norm(dim=-1).clamp_min(_IRLS_FLOOR_M)
-            jh = jac[:, :, at]
+            jh = jac[:, :, at_moved]
             a = torch.einsum("bnhk,bh,bmhk->bnm", jh, c, jh)
             g = torch.einsum("bnhk,bh,bhk->bn", jh, c, d)
             # the vertices inside (sd < 0): w * mean |sd| majorized the same way
-            js = torch.einsum("bnvk,bvk->bnv", jac, grad)
-            c = w["obstacle_inter"] * share * (sd < 0) / sd.abs().clamp_min(_IRLS_DEPTH_FLOOR_M)
+            js = torch.einsum("bnvk,bvk->bnv", jac, grad[:, moved])
+            sd_m = sd[:, moved]
+            depth = sd_m.abs().clamp_min(_IRLS_DEPTH_FLOOR_M)
+            c = w["obstacle_inter"] * share[moved] * (sd_m < 0) / depth
             a = a + torch.einsum("bnv,bv,bmv->bnm", js, c, js)
-            g = g + torch.einsum("bnv,bv,bv->bn", js, c, sd)
+            g = g + torch.einsum("bnv,bv,bv->bn", js, c, sd_m)
             if limits is not None:  # sum of squared violations: exactly quadratic
                 p = pose[:, arm].reshape(b, -1)
                 r = torch.where(p < lo, p - lo, torch.where(p > hi, p - hi, torch.zeros_like(p)))

@@ -528,6 +528,28 @@ class GraspProblem:
         return self.grasp_prior.latent_dim
 
     @functools.cached_property
+    def reach_moved_rows(self) -> torch.Tensor:
+        """(M,) the positions in :attr:`search_ids` of the vertices the reach joints move (the
+        others keep their place, bit for bit, whatever the reach does): where two random
+        turns of those joints from the rest pose move them, the hand's rows
+        (:attr:`pos_hand`) always among them. The Gauss-Newton reach's Jacobian has rows only
+        there."""
+        gen = torch.Generator().manual_seed(0)
+        n = len(self.body.body_joint_names)
+        rest = torch.zeros(1, n, 3, device=self.device)
+        moved = torch.zeros(len(self.search_ids), dtype=torch.bool, device=self.device)
+        with torch.no_grad():
+            still = self.body(rest, vertex_ids=self.search_ids).vertices[0]
+            for _ in range(2):
+                pose = rest.clone()
+                turn = torch.rand(len(self.reach_joints), 3, generator=gen) - 0.5
+                pose[0, self.reach_joints] = turn.to(pose)
+                verts = self.body(pose, vertex_ids=self.search_ids).vertices[0]
+                moved |= (verts != still).any(-1)
+        moved[self.pos_hand] = True
+        return torch.nonzero(moved).squeeze(1)
+
+    @functools.cached_property
     def object_exact(self) -> ExactSDF:
         """The object's own surface (no margin), exact; its sides from the pseudo-normal where
         it is one closed body (``sign="auto"``): the contact step's, built once per problem
