@@ -699,12 +699,86 @@ def largest_component_mask(edges: np.ndarray, keep: np.ndarray) -> np.ndarray | 
     return out.numpy().astype(bool)
 
 
+#: The tree kernels' loops over one body's bones in C++ (``wp.func_native``, as
+#: :data:`_COMPONENTS_SNIPPET`): the same Warp matrix functions in the same order (bitwise the
+#: Warp-language kernels' results), over raw pointers into the contiguous (B, n) arrays.
+#: Forward: W_b = (W_p K_b) L_b, t_b = W_p k_b + t_p, parents before their children.
+_TREE_FORWARD_SNIPPET = r"""
+    const int n = local.shape[1];
+    const wp::mat33* L = local.data + (size_t)i * n;
+    wp::mat33* R = out_r.data + (size_t)i * n;
+    wp::vec3* T = out_t.data + (size_t)i * n;
+    const int* parent_of = parent.data;
+    const wp::mat33* K = k_rot.data;
+    const wp::vec3* k = k_t.data;
+    R[0] = L[0];
+    T[0] = wp::vec3(0.0f);
+    for (int b = 1; b < n; ++b) {
+        const int p = parent_of[b];
+        R[b] = wp::mul(wp::mul(R[p], K[b]), L[b]);
+        T[b] = wp::add(wp::mul(R[p], k[b]), T[p]);
+    }
+"""
+
+#: Backward, children first, so that a bone's adjoint is complete before it is passed on:
+#: W_b = W_p K_b L_b gives dL_b = (W_p K_b)^T dW_b, dW_p += dW_b (K_b L_b)^T; t_b = W_p k_b
+#: + t_p gives dW_p += dt_b k_b^T, dt_p += dt_b.
+_TREE_BACKWARD_SNIPPET = r"""
+    const int n = local.shape[1];
+    const wp::mat33* L = local.data + (size_t)i * n;
+    const wp::mat33* W = world_r.data + (size_t)i * n;
+    wp::mat33* AR = adj_r.data + (size_t)i * n;
+    wp::vec3* AT = adj_t.data + (size_t)i * n;
+    wp::mat33* O = out_local.data + (size_t)i * n;
+    const int* parent_of = parent.data;
+    const wp::mat33* K = k_rot.data;
+    const wp::vec3* k = k_t.data;
+    for (int j = 0; j < n - 1; ++j) {
+        const int b = n - 1 - j;
+        const int p = parent_of[b];
+        const wp::mat33 ar = AR[b];
+        const wp::vec3 at = AT[b];
+        O[b] = wp::mul(wp::transpose(wp::mul(W[p], K[b])), ar);
+        AR[p] = wp::add(wp::add(AR[p], wp::mul(ar, wp::transpose(wp::mul(K[b], L[b])))),
+                        wp::outer(at, k[b]));
+        AT[p] = wp::add(AT[p], at);
+    }
+    O[0] = AR[0];
+"""
+
+
 @functools.cache
 def _tree_kernels():
     """Forward and backward kernels of :func:`tree_transforms`, or None without Warp."""
     wp = _warp()
     if wp is None:
         return None
+
+    @wp.func_native(_TREE_FORWARD_SNIPPET)
+    def compose(
+        local: wp.array2d(dtype=wp.mat33),
+        parent: wp.array(dtype=wp.int32),
+        k_rot: wp.array(dtype=wp.mat33),
+        k_t: wp.array(dtype=wp.vec3),
+        i: int,
+        out_r: wp.array2d(dtype=wp.mat33),
+        out_t: wp.array2d(dtype=wp.vec3),
+    ):
+        """The snippet is the body."""
+
+    @wp.func_native(_TREE_BACKWARD_SNIPPET)
+    def compose_adjoint(
+        local: wp.array2d(dtype=wp.mat33),
+        parent: wp.array(dtype=wp.int32),
+        k_rot: wp.array(dtype=wp.mat33),
+        k_t: wp.array(dtype=wp.vec3),
+        world_r: wp.array2d(dtype=wp.mat33),
+        i: int,
+        adj_r: wp.array2d(dtype=wp.mat33),
+        adj_t: wp.array2d(dtype=wp.vec3),
+        out_local: wp.array2d(dtype=wp.mat33),
+    ):
+        """The snippet is the body."""
 
     @wp.kernel
     def tree_forward(
@@ -716,13 +790,7 @@ def _tree_kernels():
         out_r: wp.array2d(dtype=wp.mat33),
         out_t: wp.array2d(dtype=wp.vec3),
     ):
-        i = wp.tid() + offset
-        out_r[i, 0] = local[i, 0]
-        out_t[i, 0] = wp.vec3(0.0)
-        for b in range(1, local.shape[1]):  # parents come before their children
-            p = parent[b]
-            out_r[i, b] = (out_r[i, p] @ k_rot[b]) @ local[i, b]
-            out_t[i, b] = out_r[i, p] @ k_t[b] + out_t[i, p]
+        compose(local, parent, k_rot, k_t, wp.tid() + offset, out_r, out_t)
 
     @wp.kernel
     def tree_backward(
@@ -736,22 +804,8 @@ def _tree_kernels():
         adj_t: wp.array2d(dtype=wp.vec3),
         out_local: wp.array2d(dtype=wp.mat33),
     ):
-        # children first, so that a bone's adjoint is complete before it is passed on:
-        # W_b = W_p K_b L_b gives dL_b = (W_p K_b)^T dW_b, dW_p += dW_b (K_b L_b)^T;
-        # t_b = W_p k_b + t_p gives dW_p += dt_b k_b^T, dt_p += dt_b
         i = wp.tid() + offset
-        n = local.shape[1]
-        for j in range(n - 1):
-            b = n - 1 - j
-            p = parent[b]
-            ar = adj_r[i, b]
-            at = adj_t[i, b]
-            out_local[i, b] = wp.transpose(world_r[i, p] @ k_rot[b]) @ ar
-            adj_r[i, p] = (
-                adj_r[i, p] + ar @ wp.transpose(k_rot[b] @ local[i, b]) + wp.outer(at, k_t[b])
-            )
-            adj_t[i, p] = adj_t[i, p] + at
-        out_local[i, 0] = adj_r[i, 0]
+        compose_adjoint(local, parent, k_rot, k_t, world_r, i, adj_r, adj_t, out_local)
 
     return wp, tree_forward, tree_backward
 
