@@ -25,6 +25,13 @@ from flexgrasp.geometry.warp_launch import launch as launch_kernel
 
 #: below this many points a launch is not split (the threads' overhead would dominate)
 _SPLIT_MIN = 20_000
+#: trilinear reads prefetch the corners of the point this many on, from lattices of this many
+#: bytes (beyond a core's L2 cache): the search's obstacle reads, 472k points a step on the
+#: bench's furniture wall (1 cm voxels, 19 MB), 16.2 -> 9.1 ms; on the demo cupboard at 1 cm
+#: (4.9 MB) 5.5 -> 3.5 ms, at 1.5 cm (1.5 MB, in cache) 5 % slower with it, so without
+#: (one thread; distances 4, 16, 64, 256: 12.7, 9.1, 10.0, 11.5 ms on the wall)
+_PREFETCH_AHEAD = 16
+_PREFETCH_BYTES = 2 << 20
 
 
 def quiet_warp() -> None:
@@ -56,6 +63,8 @@ def _warp():
 #: contraction into fused multiply-adds: bitwise the results of the Warp-language kernel it
 #: replaced), over raw pointers: 151 -> 105 instructions a point. The arrays are contiguous:
 #: ``vals`` the lattice flattened (z, y, x), ``pts`` and ``out_grad`` (N, 3), ``out_value`` (N,).
+#: ``ahead`` > 0: the corners of the point that many on are prefetched (a hint: no result
+#: changes), where the lattice is larger than a core's cache (:data:`_PREFETCH_BYTES`).
 _TRILINEAR_SNIPPET = r"""
     const float* lattice = vals.data;
     const float* p = (const float*)pts.data;
@@ -67,6 +76,20 @@ _TRILINEAR_SNIPPET = r"""
     // one index and two strides for the eight corners
     const int sy = nx, sz = nx * ny;
     for (int i = lo; i < hi; ++i) {
+        if (ahead > 0 && i + ahead < hi) {
+            // the cache lines of the corners of the point ``ahead`` on, asked for now: a
+            // lattice beyond a core's cache is read at memory's latency, point after point
+            const int j = i + ahead;
+            const float qx = wp::clamp((p[3 * j] - origin[0]) * inv_voxel, 0.0f, mx);
+            const float qy = wp::clamp((p[3 * j + 1] - origin[1]) * inv_voxel, 0.0f, my);
+            const float qz = wp::clamp((p[3 * j + 2] - origin[2]) * inv_voxel, 0.0f, mz);
+            const int cell = (static_cast<int>(qz) * ny + static_cast<int>(qy)) * nx
+                + static_cast<int>(qx);
+            __builtin_prefetch(lattice + cell);
+            __builtin_prefetch(lattice + cell + sy);
+            __builtin_prefetch(lattice + cell + sz);
+            __builtin_prefetch(lattice + cell + sz + sy);
+        }
         const float ux = (p[3 * i] - origin[0]) * inv_voxel;
         const float uy = (p[3 * i + 1] - origin[1]) * inv_voxel;
         const float uz = (p[3 * i + 2] - origin[2]) * inv_voxel;
@@ -148,6 +171,7 @@ def _kernel():
         origin: wp.vec3,
         inv_voxel: float,
         voxel: float,
+        ahead: int,
         lo: int,
         hi: int,
         out_value: wp.array(dtype=wp.float32),
@@ -165,13 +189,14 @@ def _kernel():
         origin: wp.vec3,
         inv_voxel: float,
         voxel: float,
+        ahead: int,
         lo: int,
         hi: int,
         out_value: wp.array(dtype=wp.float32),
         out_grad: wp.array(dtype=wp.vec3),
     ):
         trilinear_range(
-            vals, nx, ny, nz, pts, origin, inv_voxel, voxel, lo, hi, out_value, out_grad
+            vals, nx, ny, nz, pts, origin, inv_voxel, voxel, ahead, lo, hi, out_value, out_grad
         )
 
     @wp.func_native(_SCALE_ROWS_SNIPPET)
@@ -268,8 +293,9 @@ def trilinear_value_grad(
         return value, grad
     o = wp.vec3(*origin.tolist())
     nz, ny, nx = values.shape
+    ahead = _PREFETCH_AHEAD if values.numel() * 4 > _PREFETCH_BYTES else 0
     head = [array(wp, values.contiguous().reshape(-1)), nx, ny, nz, array(wp, pts, wp.vec3)]
-    head += [o, 1.0 / voxel, float(voxel)]
+    head += [o, 1.0 / voxel, float(voxel), ahead]
     outputs = [array(wp, value), array(wp, grad, wp.vec3)]
 
     def launch(lo: int, hi: int) -> None:
