@@ -10,7 +10,12 @@ the same arithmetic per point in a single pass, ~6x faster on a CPU. The torch v
 :mod:`flexgrasp.geometry.sdf` stays the reference (and the path for CUDA tensors); the
 tests check that both agree.
 
-Warp compiles the kernel once (~2 s) and caches it on disk (``~/.cache/warp``).
+The hottest loops (the trilinear reads, the connectivity term's breadth-first search, the
+kinematic chain) are C++ snippets (``wp.func_native``) that Warp compiles with its kernels:
+over raw pointers into contiguous arrays they take 1.2-4x fewer instructions than Warp's
+generated code, which wraps every array index for negative indexing, and they can prefetch.
+
+Warp compiles the kernels once (~2 s) and caches them on disk (``~/.cache/warp``).
 """
 
 import functools
