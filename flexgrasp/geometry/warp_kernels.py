@@ -129,10 +129,14 @@ _TRILINEAR_SNIPPET = r"""
         t = fz * (dx1 - dx0); float gx = (dx0 + t) * inv_voxel;
         t = fz * (e1 - e0); float gy = (e0 + t) * inv_voxel;
         gz = gz * inv_voxel;
-        const float dist = wp::sqrt(ox * ox + oy * oy + oz * oz);
+        float r2 = ox * ox;
+        t = oy * oy; r2 = r2 + t;
+        t = oz * oz; r2 = r2 + t;
+        const float dist = wp::sqrt(r2);
         if (dist > 0.0f) {
             // outside the lattice: add the distance to it; clamped axes carry its gradient
-            value = value + dist * voxel;
+            t = dist * voxel;
+            value = value + t;
             if (ox != 0.0f) gx = ox / dist;
             if (oy != 0.0f) gy = oy / dist;
             if (oz != 0.0f) gz = oz / dist;
