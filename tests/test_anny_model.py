@@ -208,3 +208,28 @@ def test_posed_body_matches_anny_s_own_forward(anny_body):
         ref = model(pose_parameters=frames, phenotype_kwargs=dict(MEAN_ADULT_PHENOTYPE))
     ours = anny_body(pose).vertices
     assert (ref["vertices"] - ours).norm(dim=-1).max() < 1e-5  # metres
+
+
+@pytest.mark.filterwarnings("ignore:Sparse CSR tensor support is in beta")
+def test_the_csr_kernel_is_torch_s_sparse_product():
+    """The skinning GEMM's sparse product, one C++ loop over the rows: the same values as
+    torch's CSR product, bit for bit, split over the cores or not, empty rows included."""
+    from flexgrasp.geometry.warp_kernels import csr_matmul, warp_available
+
+    if not warp_available():
+        pytest.skip("warp is not importable here")
+    gen = torch.Generator().manual_seed(6)
+    dense = torch.randn(300, 40, generator=gen) * (torch.rand(300, 40, generator=gen) < 0.1)
+    dense[7] = 0.0  # a row without entries
+    sparse = dense.to_sparse_csr()
+    parts = (
+        sparse.crow_indices().to(torch.int32),
+        sparse.col_indices().to(torch.int32),
+        sparse.values(),
+    )
+    for n in (1, 384):
+        t = torch.randn(40, n, generator=gen)
+        got = csr_matmul(*parts, t)
+        assert torch.equal(got, sparse @ t)
+        assert torch.allclose(got, dense @ t, atol=1e-5)
+    assert csr_matmul(*parts, torch.randn(40, 3, dtype=torch.float64)) is None

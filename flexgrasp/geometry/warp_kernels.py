@@ -1096,3 +1096,86 @@ def gram_schmidt(x: torch.Tensor, grad: torch.Tensor | None = None) -> torch.Ten
     grad = grad.detach().to(torch.float32).contiguous()
     launch_kernel(wp, backward_kernel, n, [array(wp, x), array(wp, grad, wp.mat33), array(wp, out)])
     return out
+
+
+#: Rows [lo, hi) of a CSR matrix (K, C) times a dense (C, N), row-major: each output row the
+#: sum of the dense rows its entries name, scaled, in the entries' order (bitwise torch's MKL
+#: product here; its kernel ran ~1.6 instructions a multiply-add, this loop over contiguous
+#: columns vectorizes: anny's skinning at 128 bodies 7.6 -> 1.8 M, 0.84 -> 0.49 ms)
+_CSR_SNIPPET = r"""
+    const int* start = crow.data;
+    const int* column = col.data;
+    const float* value = val.data;
+    const float* d = dense.data;
+    float* o = out.data;
+    for (int k = lo; k < hi; ++k) {
+        float* row = o + (size_t)k * n;
+        for (int c = 0; c < n; ++c) row[c] = 0.0f;
+        for (int j = start[k]; j < start[k + 1]; ++j) {
+            const float w = value[j];
+            const float* src = d + (size_t)column[j] * n;
+            for (int c = 0; c < n; ++c) row[c] += w * src[c];
+        }
+    }
+"""
+
+
+@functools.cache
+def _csr_kernel():
+    wp = _warp()
+    if wp is None:
+        return None
+
+    @wp.func_native(_CSR_SNIPPET)
+    def csr_rows(
+        crow: wp.array(dtype=wp.int32),
+        col: wp.array(dtype=wp.int32),
+        val: wp.array(dtype=wp.float32),
+        dense: wp.array(dtype=wp.float32),
+        n: int,
+        lo: int,
+        hi: int,
+        out: wp.array(dtype=wp.float32),
+    ):
+        """The snippet is the body."""
+
+    @wp.kernel
+    def csr_matmul_rows(
+        crow: wp.array(dtype=wp.int32),
+        col: wp.array(dtype=wp.int32),
+        val: wp.array(dtype=wp.float32),
+        dense: wp.array(dtype=wp.float32),
+        n: int,
+        lo: int,
+        hi: int,
+        out: wp.array(dtype=wp.float32),
+    ):
+        csr_rows(crow, col, val, dense, n, lo, hi, out)
+
+    return wp, csr_matmul_rows
+
+
+def csr_matmul(
+    crow: torch.Tensor, col: torch.Tensor, val: torch.Tensor, dense: torch.Tensor
+) -> torch.Tensor | None:
+    """A CSR matrix (K, C), given as its row starts (K + 1,) and columns (nnz,) int32 and its
+    values (nnz,) float32, times ``dense`` (C, N) float32 -> (K, N), on the CPU; the rows
+    split over the cores from 64. None where the kernel does not apply (not float32 CPU
+    tensors, no Warp)."""
+    if dense.device.type != "cpu" or dense.dtype != torch.float32 or dense.dim() != 2:
+        return None
+    compiled = _csr_kernel()
+    if compiled is None:
+        return None
+    wp, kernel = compiled
+    d = dense.contiguous()
+    rows, n = len(crow) - 1, d.shape[1]
+    out = torch.empty(rows, n, dtype=torch.float32)
+    args = [array(wp, crow), array(wp, col), array(wp, val), array(wp, d.reshape(-1)), n]
+
+    def launch(lo: int, hi: int) -> None:
+        launch_kernel(wp, kernel, 1, [*args, lo, hi, array(wp, out.reshape(-1))])
+
+    if rows:
+        _launch_split(launch, rows, min_items=64)
+    return out

@@ -19,7 +19,7 @@ import torch
 
 from flexgrasp.config import MEAN_ADULT_PHENOTYPE
 from flexgrasp.geometry.rotations import as_rotmat
-from flexgrasp.geometry.warp_kernels import quiet_warp, tree_transforms
+from flexgrasp.geometry.warp_kernels import csr_matmul, quiet_warp, tree_transforms
 from flexgrasp.models.base import (
     SEGMENTS,
     BodyModel,
@@ -123,6 +123,8 @@ class _SkinningMatrix:
                 warnings.simplefilter("ignore", UserWarning)
                 self.sparse = dense.to_sparse_csr()
                 self.sparse_t = dense.t().contiguous().to_sparse_csr()
+            # the same matrices as the arrays of warp_kernels.csr_matmul
+            self.parts, self.parts_t = (_csr_parts(m) for m in (self.sparse, self.sparse_t))
 
     def __len__(self) -> int:
         return len(self.dense)
@@ -134,15 +136,31 @@ class _SkinningMatrix:
         return _SparseProduct.apply(t, self)
 
 
+def _csr_parts(m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A CSR tensor's row starts and columns (int32) and values, contiguous."""
+    return (
+        m.crow_indices().to(torch.int32).contiguous(),
+        m.col_indices().to(torch.int32).contiguous(),
+        m.values().contiguous(),
+    )
+
+
+def _sparse_times(sparse: torch.Tensor, parts, dense: torch.Tensor) -> torch.Tensor:
+    """sparse @ dense: one C++ loop over the rows where Warp is usable (bitwise torch's
+    product, ~4x fewer instructions), else torch's."""
+    out = csr_matmul(*parts, dense)
+    return sparse @ dense if out is None else out
+
+
 class _SparseProduct(torch.autograd.Function):
     @staticmethod
     def forward(ctx, t, g: _SkinningMatrix):
         ctx.g = g
-        return g.sparse @ t
+        return _sparse_times(g.sparse, g.parts, t)
 
     @staticmethod
     def backward(ctx, grad):
-        return ctx.g.sparse_t @ grad.contiguous(), None
+        return _sparse_times(ctx.g.sparse_t, ctx.g.parts_t, grad.contiguous()), None
 
 
 class _AnnyLayer(torch.nn.Module):
