@@ -11,9 +11,11 @@ the same arithmetic per point in a single pass, ~6x faster on a CPU. The torch v
 tests check that both agree.
 
 The hottest loops (the trilinear reads, the connectivity term's breadth-first search, the
-kinematic chain) are C++ snippets (``wp.func_native``) that Warp compiles with its kernels:
+kinematic chain, anny's sparse skinning product) are C++ snippets (``wp.func_native``) that
+Warp compiles with its kernels:
 over raw pointers into contiguous arrays they take 1.2-4x fewer instructions than Warp's
-generated code, which wraps every array index for negative indexing, and they can prefetch.
+generated code, which wraps every array index for negative indexing (the skinning product:
+~4x fewer than torch's MKL kernel), and they can prefetch.
 
 Warp compiles the kernels once (~2 s) and caches them on disk (``~/.cache/warp``).
 """
