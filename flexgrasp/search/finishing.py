@@ -172,6 +172,7 @@ def reach_grasp_gauss_newton(problem: GraspProblem, ev: Evaluation, iters: int) 
     # the obstacle term's mean as weights (obstacle_intersection_loss's mean, summed so): the
     # IRLS weights below take the same per-vertex share
     share = torch.full((len(ids),), 1.0 / len(ids), device=pose0.device)
+    share_moved = share[moved]  # the Jacobian's rows' shares, once
     limits = body.limits
     lo = hi = None
     if limits is not None:
@@ -228,7 +229,7 @@ def reach_grasp_gauss_newton(problem: GraspProblem, ev: Evaluation, iters: int) 
             js = torch.einsum("bnvk,bvk->bnv", jac, grad[:, moved])
             sd_m = sd[:, moved]
             depth = sd_m.abs().clamp_min(_IRLS_DEPTH_FLOOR_M)
-            c = w["obstacle_inter"] * share[moved] * (sd_m < 0) / depth
+            c = w["obstacle_inter"] * share_moved * (sd_m < 0) / depth
             a = a + torch.einsum("bnv,bv,bmv->bnm", js, c, js)
             g = g + torch.einsum("bnv,bv,bv->bn", js, c, sd_m)
             if limits is not None:  # sum of squared violations: exactly quadratic
