@@ -10,8 +10,10 @@ Each (scene, settings) pair runs in its own process (so that its peak RSS is its
 models loaded before the clock starts, as a user generating many scenes would. Per pair:
 ``seconds_per_instance`` (preparing the scene, the search, posing and measuring the kept
 samples), ``prepare_s`` (object code, obstacle distance grid, checks), ``peak_rss_mb``
-(ru_maxrss of the process), ``cpu_utilisation`` (process CPU time / wall time of the
-instance: 2.0 is both cores busy), ``machine_gflops`` (the machine's matrix-product speed just
+(ru_maxrss of the process plus that of its largest helper process, ``helper_peak_rss_mb``:
+the search's steps are shared with forks of it, ``search.step_processes``),
+``cpu_utilisation`` (CPU time of the process and its helpers / wall time of the instance:
+2.0 is both cores busy), ``machine_gflops`` (the machine's matrix-product speed just
 before the case: :func:`machine_gflops`), ``instructions_g`` (billions of user-space
 instructions an instance retires, summed over the threads: :class:`timing.Instructions`; the
 same code gives the same count to ~0.1 % however fast the machine runs, so it compares code
@@ -70,6 +72,22 @@ def machine_gflops() -> float:
     return round(2 * 500 * 1040 * 512 / median_ms(lambda: a @ b) / 1e6, 1)
 
 
+def _cpu_seconds() -> float:
+    """CPU seconds of this process and of its ended children (the search's helper
+    processes, joined when a search ends)."""
+    own, ended = (
+        resource.getrusage(resource.RUSAGE_SELF),
+        resource.getrusage(resource.RUSAGE_CHILDREN),
+    )
+    return own.ru_utime + own.ru_stime + ended.ru_utime + ended.ru_stime
+
+
+def _peak_rss_kb(who: int) -> int:
+    """Peak resident set (kB) of this process (RUSAGE_SELF) or of its largest ended child
+    (RUSAGE_CHILDREN)."""
+    return resource.getrusage(who).ru_maxrss
+
+
 def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str]) -> dict:
     """One (scene, settings) pair in this process -> its figures."""
     import flexgrasp
@@ -90,13 +108,13 @@ def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str
     seconds, prepare, cpu, metrics, instructions = [], [], [], [], []
     for run in range(runs):
         cfg.search.seed = run
-        t, c = time.perf_counter(), time.process_time()
+        t, c = time.perf_counter(), _cpu_seconds()
         counter.start()
         result = flexgrasp.grasp(scene, cfg, models=models)
         wall = time.perf_counter() - t
         instructions.append(counter.stop() / 1e9)
         seconds.append(wall)
-        cpu.append((time.process_time() - c) / wall)
+        cpu.append((_cpu_seconds() - c) / wall)
         prepare.append(result.info["timings"]["prepare_s"])
         metrics.append({k: v for k, v in result.metrics.items() if k not in ("samples",)})
         tm = result.info["timings"]
@@ -112,10 +130,14 @@ def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str
             file=sys.stderr,
         )
     mean = {k: round(sum(m[k] for m in metrics) / len(metrics), 3) for k in metrics[0]}
+    helper_kb = _peak_rss_kb(resource.RUSAGE_CHILDREN)
     return {
         "seconds_per_instance": round(sum(seconds) / runs, 2),
         "prepare_s": round(sum(prepare) / runs, 2),
-        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        # this process's peak plus its largest helper's (search.step_processes; an upper
+        # bound: the forks share the models' pages)
+        "peak_rss_mb": round((_peak_rss_kb(resource.RUSAGE_SELF) + helper_kb) / 1024, 1),
+        "helper_peak_rss_mb": round(helper_kb / 1024, 1),
         "cpu_utilisation": round(sum(cpu) / runs, 2),
         "obstacle_faces": sum(len(m.faces) for m in scene.obstacles),
         "machine_gflops": gflops,

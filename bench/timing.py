@@ -31,9 +31,11 @@ class Instructions:
     on the same inputs retires the same instructions to ~0.1 % (the spin-waits of the
     threads are the noise), so two versions of the code compare across runs and sessions.
     It counts work, not stalls: a change that only waits less on memory shows in seconds
-    alone. Threads started after :meth:`start` are not counted (``new_threads`` says how
-    many there were); start the thread pools first. ``available`` is False where perf
-    events cannot be opened (not Linux, or ``kernel.perf_event_paranoid`` > 2)."""
+    alone. Threads and processes started after :meth:`start` count once they have ended (the
+    search's helper processes, joined at its end); those still running at :meth:`stop` do
+    not (``new_threads`` says how many threads there were): start the thread pools first.
+    ``available`` is False where perf events cannot be opened (not Linux, or
+    ``kernel.perf_event_paranoid`` > 2)."""
 
     _ATTR_SIZE = 112  # struct perf_event_attr, PERF_ATTR_SIZE_VER5
 
@@ -59,8 +61,10 @@ class Instructions:
             self._attr = (ctypes.c_uint8 * self._ATTR_SIZE)()
             # type PERF_TYPE_HARDWARE (0), size, config PERF_COUNT_HW_INSTRUCTIONS (1)
             struct.pack_into("IIQ", self._attr, 0, 0, self._ATTR_SIZE, 1)
-            # flags at offset 40: exclude_kernel (bit 5), exclude_hv (bit 6)
-            struct.pack_into("Q", self._attr, 40, (1 << 5) | (1 << 6))
+            # flags at offset 40: inherit (bit 1: the processes and threads a counted thread
+            # starts from now on are counted with it, once they end), exclude_kernel (bit 5),
+            # exclude_hv (bit 6)
+            struct.pack_into("Q", self._attr, 40, (1 << 1) | (1 << 5) | (1 << 6))
         fd = self._libc.syscall(nr, self._attr, tid, -1, -1, 0)
         return fd if fd >= 0 else None
 

@@ -340,6 +340,14 @@ class SearchConfig:
     cmaes_population: int = 32  # cmaes: one run per kept sample, this many per generation
     cmaes_generations: int = 150
     max_hand_residual_mm: float = 20.0  # a sample whose hands are further apart is infeasible
+    # processes sharing each search step's candidates: this one and forks of it (Linux, CPU),
+    # at most one per torch thread this process has, each its share of the threads; the
+    # same result whatever the count (search/split.py). 1: this process alone
+    step_processes: int = 2
+    # the fewest candidates a process takes in a split step: smaller batches are stepped by
+    # this process alone (at 32 candidates a step's fixed cost, ~25 ms on one core, is most
+    # of it, and two processes of 16 gain nothing)
+    split_min_candidates: int = 32
     seed: int = 0
 
 
@@ -493,6 +501,8 @@ BOUNDS: dict[str, Bounds] = {
     "search.two_hand_final_pool": Bounds(1, 16),
     "search.one_hand_final_pool": Bounds(1, 16),
     "search.start_pool": Bounds(1, 64),
+    "search.step_processes": Bounds(1, 64),
+    "search.split_min_candidates": Bounds(1, 1e5),
     "search.two_hand_reach_steps": Bounds(0, 1e4),
     "search.init_transl_radius_m": Bounds(0, 5, open_low=True),
     "search.init_min_distance_m": Bounds(0, 5),

@@ -30,6 +30,7 @@ from flexgrasp.search.outcome import (
     report,
 )
 from flexgrasp.search.problem import LOSS_TERMS, Candidates, GraspProblem
+from flexgrasp.search.split import StepSplit
 from flexgrasp.search.start import InitialState, candidates_from, initial_state, seeded_mapping_net
 
 
@@ -152,6 +153,9 @@ def flex_search_joint(
     pool = s.keep * problems[0].final_pool
     history: list[dict] = []
     interrupted, it = False, 0
+    # each step's candidates shared out over forked processes, one per core (bitwise the
+    # same result: split.py)
+    split = StepSplit(problems, s.step_processes, s.split_min_candidates)
     try:
         for it in range(s.iters):
             if it == s.lr_drop_iter:
@@ -166,21 +170,21 @@ def flex_search_joint(
                     mine = chosen[(chosen >= offset) & (chosen < offset + size)]
                     t.keep(torch.sort(mine - offset).values, opt)
                     offset += size
+                split.shrink_to([len(t.last) for t in tracks])
             refine = s.grasp_refine_iters if it >= s.grasp_refine_from_iter else 0
             opt.zero_grad(set_to_none=True)
             sums = None  # (terms,) the progress row's sums: one stack a step, not one per term
             count = 0
-            for t in tracks:
+            for i, t in enumerate(tracks):
                 if not len(t.last):
                     continue
                 # two hands: every body vertex at the end (GraspProblem.full_body_iters)
                 full = it >= s.iters - t.problem.full_body_iters
-                ev = t.problem.evaluate(t.candidates(), refine_iters=refine, full=full)
-                finite = torch.isfinite(ev.total)
-                ev.total[finite].sum().backward()
-                t.last = finite_or_inf(ev.total.detach())
+                total, term_matrix = split.step(i, t.candidates(), refine, full)
+                finite = torch.isfinite(total)
+                t.last = finite_or_inf(total)
                 count += int(finite.sum())
-                terms = ev.term_matrix.detach()[finite].sum(0)
+                terms = term_matrix[finite].sum(0)
                 sums = terms if sums is None else sums + terms
             for group in opt.param_groups:
                 for p in group["params"]:
@@ -192,6 +196,8 @@ def flex_search_joint(
             report(history, progress, it, torch.cat([t.last for t in tracks]), means)
     except KeyboardInterrupt:
         interrupted = True
+    finally:
+        split.close()
     # the candidates as they are now (after the last step)
     with torch.no_grad():
         final = [(t.problem, t.candidates(), t.start) for t in tracks]
