@@ -236,3 +236,31 @@ def test_the_reach_jacobian_rows_are_the_vertices_the_arm_moves(searched):
         ]
     assert torch.equal(verts[0][:, still], verts[1][:, still])
     assert (verts[0][:, moved] != verts[1][:, moved]).any(-1).float().mean() > 0.99
+
+
+def test_closing_gives_the_same_fingers_on_one_thread_and_two(models):
+    """The object-side term's repeated pairs sum in index order on any thread count: 24 hands
+    around a small sphere (the grasp prior's 8, three times) make ~25k pairs (object point,
+    nearest hand vertex), where indexing's backward added them by atomics on two threads, the
+    two halves' shared rows in another order than one thread's (and varying)."""
+    prior, hand = models.grasp_prior, models.body.make_hand_model()
+    ball = load_object("spheresmall")
+    gen = torch.Generator().manual_seed(0)
+    alpha = approach_frames(fibonacci_sphere(8), 2 * np.pi * torch.rand(8, generator=gen))
+    with torch.no_grad():
+        g = prior.decode(
+            torch.zeros(8, prior.latent_dim), alpha, prior.prepare(ball.vertices, ball.faces)
+        )
+    thrice = [t.repeat(3, *[1] * (t.dim() - 1)) for t in (g.hand_rotmat, g.global_orient, g.transl)]
+    sdf, s = ExactSDF([ball], margin_m=0.0), Config().search
+
+    def closed(threads: int) -> torch.Tensor:
+        before = torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            return close_fingers(hand, *thrice, sdf, _far, s, 3)
+        finally:
+            torch.set_num_threads(before)
+
+    one = closed(1)
+    assert torch.equal(closed(2), one) and torch.equal(closed(2), one)

@@ -329,8 +329,15 @@ def close_fingers(
         if keep_out:
             at_pairs = whole.transpose(0, 1).reshape(-1, 3).index_select(0, pairs)
             normals = vertex_normals_at(whole, faces, incident, pairs % batch, pairs // batch)
+            # index_select, not [pair_of]: the pairs repeat, and indexing's backward (an
+            # accumulating index_put) adds them by atomics in any order on two threads from
+            # 32k values on, index_select's (an index_add) in index order, as one thread does
             loss = loss + s.w_contact_object_inside * object_in_hand_loss(
-                object_near, at_pairs[pair_of], normals[pair_of], owner, batch
+                object_near,
+                at_pairs.index_select(0, pair_of),
+                normals.index_select(0, pair_of),
+                owner,
+                batch,
             )
         loss = _CONTACT_SCALE * loss + s.w_contact_prior * delta.square().sum((1, 2))
         if limits is not None:

@@ -25,6 +25,7 @@ its rows itself, with a warning.
 from __future__ import annotations
 
 import multiprocessing
+import os
 import signal
 import sys
 import traceback
@@ -125,12 +126,14 @@ class _Helper:
 
 
 def can_fork() -> bool:
-    """Whether helpers can be forked here: Linux's ``fork``, and not inside a daemonic
-    process (multiprocessing forbids those children)."""
+    """Whether helpers can be forked here: Linux's ``fork``, not inside a daemonic process
+    (multiprocessing forbids those children) nor a Ray worker (its core worker's threads do
+    not survive a fork; Ray gives it its cores as threads)."""
     return (
         sys.platform.startswith("linux")
         and "fork" in multiprocessing.get_all_start_methods()
         and not multiprocessing.current_process().daemon
+        and "RAY_RAYLET_PID" not in os.environ
     )
 
 
