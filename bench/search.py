@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import platform
 import resource
 import subprocess
 import sys
@@ -90,6 +91,10 @@ def _peak_rss_kb(who: int) -> int:
 
 def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str]) -> dict:
     """One (scene, settings) pair in this process -> its figures."""
+    # platform.processor() runs `uname -p` in a child once and caches it (Warp asks while the
+    # models load): asked now, while this process is small, the children's peak RSS is the
+    # search's helpers' rather than a fork of the loaded models
+    platform.processor()
     import flexgrasp
     from flexgrasp.config import Config
     from flexgrasp.geometry.warp_kernels import start_split_threads
@@ -135,7 +140,7 @@ def run_case(scene_name: str, preset: str | None, runs: int, overrides: list[str
         "seconds_per_instance": round(sum(seconds) / runs, 2),
         "prepare_s": round(sum(prepare) / runs, 2),
         # this process's peak plus its largest helper's (search.step_processes; an upper
-        # bound: the forks share the models' pages)
+        # bound: a helper's RSS counts the pages it shares with this process)
         "peak_rss_mb": round((_peak_rss_kb(resource.RUSAGE_SELF) + helper_kb) / 1024, 1),
         "helper_peak_rss_mb": round(helper_kb / 1024, 1),
         "cpu_utilisation": round(sum(cpu) / runs, 2),

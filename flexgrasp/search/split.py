@@ -11,9 +11,13 @@ to split (:attr:`StepSplit.parts`), so they hold the prepared problem (models, d
 grids) without building anything. At each step the parent sends every helper its rows of
 the candidates (detached), evaluates its own rows, and collects the helpers' losses and
 the gradients with respect to their rows; one backward from the candidates then carries
-all the rows' gradients into the latents and the mapping MLP, as one process would. The
-evaluation is row by row the same arithmetic whatever the batch and the threads
-(tests/test_split.py): a split search gives bitwise the result of one process.
+all the rows' gradients into the latents and the mapping MLP, as one process would. On one
+thread the evaluation is row by row the same arithmetic whatever the batch, parts beginning
+at multiples of :data:`ROW_ALIGN` (tests/test_split.py); so is it on two threads up to a few
+hundred candidates. A split search therefore gives bitwise the result of one process on one
+thread, and of one process on two threads where no batch is larger (the fast preset's 128);
+at the paper's 500, two threads in one process split a reduction of the obstacle term
+between them and round otherwise.
 
 The helpers run where ``fork`` does (Linux), on the CPU, while this process may use more
 than one torch thread (a worker of ``--workers``, given one, never splits). Each process
