@@ -341,8 +341,9 @@ class SearchConfig:
     cmaes_generations: int = 150
     max_hand_residual_mm: float = 20.0  # a sample whose hands are further apart is infeasible
     # processes sharing each search step's candidates: this one and forks of it (Linux, CPU),
-    # at most one per torch thread this process has, each its share of the threads; the
-    # same result whatever the count (search/split.py). 1: this process alone
+    # one per torch thread, each on one thread, where this process has 2 to this many
+    # threads (with more it steps alone on all of them); the same result whatever the count
+    # (search/split.py). 1: this process alone
     step_processes: int = 2
     # the fewest candidates a process takes in a split step: smaller batches are stepped by
     # this process alone (at 32 candidates a step's fixed cost, ~25 ms on one core, is most

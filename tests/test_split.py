@@ -87,7 +87,7 @@ def test_a_split_search_gives_the_one_process_result(models, demo_scene, alone, 
     assert same(result, alone)
     # helpers while a batch makes two parts of 16 or more; the threads shared out meanwhile
     by_size = {survivors: (n, threads) for survivors, n, threads in seen}
-    assert by_size[96] == by_size[48] == (processes - 1, 1)
+    assert by_size[96] == by_size[48] == (processes - 1, 1)  # one thread each
     assert by_size[24] == (0, processes)
     assert helpers() == []
 
@@ -134,4 +134,6 @@ def test_one_thread_or_one_process_never_forks(models, demo_scene):
             [0, 256, 500],
         ]
     with torch_threads(4):
+        # a thread per process: four threads and at most two processes step alone
+        assert StepSplit(problem, 2, 16).processes == 1
         assert StepSplit(problem, 4, 32).bounds(250) == [0, 64, 128, 192, 250]

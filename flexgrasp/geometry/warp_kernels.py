@@ -21,6 +21,7 @@ Warp compiles the kernels once (~2 s) and caches them on disk (``~/.cache/warp``
 """
 
 import functools
+import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
@@ -240,6 +241,12 @@ def warp_available() -> bool:
 @functools.cache
 def _pool(workers: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="flexgrasp-warp")
+
+
+# a forked child has none of its parent's pool threads, and an inherited executor would queue
+# its chunks for them forever (the search's helper processes, search/split.py): it starts its
+# own pools
+os.register_at_fork(after_in_child=_pool.cache_clear)
 
 
 def _split_workers() -> int:

@@ -19,11 +19,14 @@ thread, and of one process on two threads where no batch is larger (the fast pre
 at the paper's 500, two threads in one process split a reduction of the obstacle term
 between them and round otherwise.
 
-The helpers run where ``fork`` does (Linux), on the CPU, while this process may use more
-than one torch thread (a worker of ``--workers``, given one, never splits). Each process
-takes an equal share of those threads; the parent gets them back when the batch shrinks
-below two parts or the search ends. A helper that dies is replaced by the parent stepping
-its rows itself, with a warning.
+The helpers run where ``fork`` does (Linux), on the CPU, where this process has two torch
+threads or more and at most ``search.step_processes``: one process per thread, each on one
+thread, since GNU OpenMP's thread pool does not survive a fork (a helper on two threads
+hung at its first parallel product). A worker of ``--workers``, given one thread, never
+splits; a process with more threads than ``search.step_processes`` steps alone on all of
+them. The parent gets its threads back when the batch shrinks below two parts or the
+search ends. A helper that dies is replaced by the parent stepping its rows itself, with a
+warning.
 """
 
 from __future__ import annotations
@@ -142,8 +145,9 @@ def can_fork() -> bool:
 
 
 class StepSplit:
-    """The steps of one search, each split over up to ``processes`` processes (this one and
-    forked helpers), a process taking at least ``min_rows`` candidates (module docstring).
+    """The steps of one search, each split over this process and forked helpers, one per
+    torch thread where there are 2 to ``processes`` of them (else this process steps alone),
+    a process taking at least ``min_rows`` candidates (module docstring).
 
     Use :meth:`step` for every step and :meth:`close` at the end (``with`` does it)."""
 
@@ -152,7 +156,11 @@ class StepSplit:
         self.min_rows = max(1, int(min_rows))
         self.threads = torch.get_num_threads()  # the parent's, restored by close()
         cpu = all(p.device.type == "cpu" for p in problems)
-        self.processes = max(1, min(int(processes), self.threads)) if cpu and can_fork() else 1
+        # a thread per process: GNU OpenMP's pool does not survive a fork, and a helper on
+        # two torch threads waited forever at its first parallel product's barrier. So a
+        # process with more threads than ``processes`` keeps them all and steps alone
+        split = cpu and can_fork() and 2 <= self.threads <= int(processes)
+        self.processes = self.threads if split else 1
         self.helpers: list[_Helper] = []
 
     def __enter__(self) -> StepSplit:
@@ -238,10 +246,9 @@ class StepSplit:
             self.close()
 
     def _start(self, count: int) -> None:
-        share = max(1, self.threads // self.processes)
-        torch.set_num_threads(share)
+        torch.set_num_threads(1)
         while len(self.helpers) < count:
-            self.helpers.append(_Helper(self.problems, share))
+            self.helpers.append(_Helper(self.problems, 1))
 
     def _send(self, helper: _Helper, request) -> bool:
         try:
