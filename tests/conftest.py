@@ -9,6 +9,22 @@ import trimesh
 import flexgrasp  # noqa: F401
 
 
+@pytest.fixture(scope="module")
+def models():
+    """The embedded models (each module loads its own, once)."""
+    from flexgrasp.config import Config
+    from flexgrasp.search import Models
+
+    return Models.load(Config())
+
+
+@pytest.fixture(scope="module")
+def demo_scene():
+    from flexgrasp.scene import DEMO_SCENE, load_scene
+
+    return load_scene(DEMO_SCENE)
+
+
 @pytest.fixture(scope="session")
 def anny_body():
     from flexgrasp.models.anny_model import AnnyBody

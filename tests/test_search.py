@@ -16,7 +16,7 @@ from flexgrasp.metrics import METRIC_KEYS
 from flexgrasp.models import load_body_model
 from flexgrasp.posture import POSTURE_METRIC_KEYS
 from flexgrasp.scene import DEMO_SCENE, SceneError, load_scene, scene_from_dict
-from flexgrasp.search import Models, grasp
+from flexgrasp.search import grasp
 from flexgrasp.search.flex import _shrink_param
 from flexgrasp.search.problem import LOSS_TERMS, POSTURE_TERMS
 
@@ -36,16 +36,6 @@ SMALL = [
 
 def small(*more: str) -> Config:
     return Config().with_overrides(SMALL + list(more))
-
-
-@pytest.fixture(scope="module")
-def models():
-    return Models.load(Config())
-
-
-@pytest.fixture(scope="module")
-def demo_scene():
-    return load_scene(DEMO_SCENE)
 
 
 @pytest.fixture(scope="module")

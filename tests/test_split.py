@@ -13,8 +13,7 @@ import pytest
 import torch
 
 from flexgrasp.config import Config
-from flexgrasp.scene import DEMO_SCENE, load_scene
-from flexgrasp.search import Models, grasp
+from flexgrasp.search import grasp
 from flexgrasp.search.problem import GraspProblem
 from flexgrasp.search.split import StepSplit, can_fork
 
@@ -50,16 +49,6 @@ def torch_threads(n: int):
 
 def helpers() -> list[multiprocessing.Process]:
     return [p for p in multiprocessing.active_children() if p.name == "flexgrasp-step"]
-
-
-@pytest.fixture(scope="module")
-def models():
-    return Models.load(Config())
-
-
-@pytest.fixture(scope="module")
-def demo_scene():
-    return load_scene(DEMO_SCENE)
 
 
 @pytest.fixture(scope="module")
