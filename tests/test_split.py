@@ -126,3 +126,16 @@ def test_one_thread_or_one_process_never_forks(models, demo_scene):
         # a thread per process: four threads and at most two processes step alone
         assert StepSplit(problem, 2, 16).processes == 1
         assert StepSplit(problem, 4, 32).bounds(250) == [0, 64, 128, 192, 250]
+
+
+def test_an_interrupted_split_search_keeps_its_candidates_and_stops_its_helpers(models, demo_scene):
+    def stop(row):
+        if row["iter"] == 2:
+            assert len(helpers()) == 1
+            raise KeyboardInterrupt
+
+    with torch_threads(2):
+        result = grasp(demo_scene, config(2), models=models, progress=stop)
+        assert torch.get_num_threads() == 2
+    assert result.interrupted and len(result) == 4 and result.info["iterations"] == 3
+    assert helpers() == []
