@@ -23,8 +23,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+import torch
 
 from flexgrasp.geometry.sdf import ExactSDF
 
@@ -153,20 +155,35 @@ def instance_metrics(
     obstacle_sdf: ExactSDF | None,
     hand_residuals_m: Sequence[float] | None = None,
     sigma: float = 1e-6,
+    threads: int | None = None,
 ) -> tuple[dict[str, float], list[dict[str, float]]]:
     """(aggregate, per-sample rows) for the samples (S, V, 3) of one instance; the aggregate
-    has every key of :data:`METRIC_KEYS`."""
-    rows = [
-        sample_metrics(
-            v,
+    has every key of :data:`METRIC_KEYS`. The samples are measured on up to ``threads``
+    threads (None: torch's count), each on its own: the same rows in any case."""
+
+    def measure(i: int) -> dict[str, float]:
+        return sample_metrics(
+            human_vertices[i],
             human_faces,
             object_vertices,
             obstacle_sdf,
             None if hand_residuals_m is None else hand_residuals_m[i],
             sigma,
         )
-        for i, v in enumerate(human_vertices)
-    ]
+
+    if threads is None:
+        threads = torch.get_num_threads()
+    threads = max(1, min(threads, len(human_vertices)))
+    if threads == 1:
+        rows = [measure(i) for i in range(len(human_vertices))]
+    else:
+        # each sample's hierarchy is built and queried in Warp, which releases the GIL (16
+        # samples of the demo: 0.57-0.61 -> 0.39-0.47 s on two threads); the obstacles' own
+        # hierarchy is built first, once, not by two threads at the same time
+        if obstacle_sdf is not None:
+            _ = obstacle_sdf.bvh
+        with ThreadPoolExecutor(threads, thread_name_prefix="flexgrasp-metrics") as pool:
+            rows = list(pool.map(measure, range(len(human_vertices))))
     agg = aggregate(rows)
     agg["div_samp_cm"] = pairwise_diversity_cm(human_vertices)
     return agg, rows

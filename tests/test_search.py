@@ -12,7 +12,8 @@ from typer.testing import CliRunner
 
 import flexgrasp
 from flexgrasp.config import Config
-from flexgrasp.metrics import METRIC_KEYS
+from flexgrasp.geometry.sdf import ExactSDF
+from flexgrasp.metrics import METRIC_KEYS, instance_metrics
 from flexgrasp.models import load_body_model
 from flexgrasp.posture import POSTURE_METRIC_KEYS
 from flexgrasp.scene import DEMO_SCENE, SceneError, load_scene, scene_from_dict
@@ -125,6 +126,14 @@ def test_same_seed_same_result_other_seed_other(models, demo_scene, demo_result)
     assert np.array_equal(again.vertices, demo_result[0].vertices)
     other = grasp(demo_scene, small("search.seed=1"), models=models)
     assert not np.allclose(other.vertices, demo_result[0].vertices)
+
+
+def test_the_samples_measure_the_same_on_one_thread_and_several(demo_result, demo_scene):
+    result = demo_result[0]
+    obstacles = ExactSDF(demo_scene.obstacles, margin_m=0.0)
+    obj = np.asarray(demo_scene.object_mesh.vertices)
+    one = instance_metrics(result.vertices, result.faces, obj, obstacles, threads=1)
+    assert instance_metrics(result.vertices, result.faces, obj, obstacles, threads=3) == one
 
 
 def test_result_folder_is_whole_or_absent(demo_result, tmp_path):
