@@ -149,7 +149,7 @@ class StepSplit:
     torch thread where there are 2 to ``processes`` of them (else this process steps alone),
     a process taking at least ``min_rows`` candidates (module docstring).
 
-    Use :meth:`step` for every step and :meth:`close` at the end (``with`` does it)."""
+    Use :meth:`step` for every step and :meth:`close` at the end."""
 
     def __init__(self, problems: list[GraspProblem], processes: int, min_rows: int) -> None:
         self.problems = problems
@@ -162,12 +162,6 @@ class StepSplit:
         split = cpu and can_fork() and 2 <= self.threads <= int(processes)
         self.processes = self.threads if split else 1
         self.helpers: list[_Helper] = []
-
-    def __enter__(self) -> StepSplit:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     def bounds(self, rows: int) -> list[int]:
         """Where the parts of a batch of ``rows`` candidates begin and end: [0, ..., rows],
