@@ -3,6 +3,7 @@ import pytest
 import torch
 import trimesh
 
+import flexgrasp.geometry.sdf as sdf_module
 from flexgrasp.geometry.sdf import ExactSDF, SDFGrid
 from tests.conftest import cupboard_reference_sdf
 
@@ -234,7 +235,6 @@ def test_band_shares_winding_numbers_between_neighbours(monkeypatch):
     checkerboard neighbour with its own winding number where their free balls meet: on
     closed panels the grid is the one every sample's own winding number gives, from fewer
     winding numbers; on the open shelf at most 1 in 10,000 samples takes another side."""
-    import flexgrasp.geometry.sdf as sdf_module
 
     band_values, inside_at = sdf_module._band_values, ExactSDF.inside_at
     for meshes, closed in ((_cabinet(True), True), (_open_shelf(), False)):
@@ -370,3 +370,31 @@ def test_inside_at_gives_the_side_query_gives(monkeypatch):
 
     monkeypatch.setattr(kernels, "_winding_kernel", lambda: None)
     assert np.array_equal(sdf.inside_at(pts, dist), expected)
+
+
+@pytest.mark.parametrize("n", [(11, 7, 5), (12, 9, 16), (4, 4, 4)])
+def test_band_samples_are_those_of_the_whole_grid(n):
+    """The band found from the coarse samples near the surface is the one a test of every
+    fine sample finds: the same samples, in ascending order, with the same values."""
+    rng = np.random.default_rng(0)
+    n, factor, voxel = np.array(n), 3, 0.01
+    cn = np.ceil((n - 1) / factor).astype(int) + 1
+    coarse = rng.normal(0.0, 0.05, tuple(cn[::-1]))  # (z, y, x) signed distances, metres
+    shape = tuple(n[::-1])
+    near_q = [
+        np.minimum(np.rint(np.arange(k) / factor).astype(np.int64), c - 1)
+        for k, c in zip(shape, coarse.shape, strict=True)
+    ]
+    offset = [voxel * (np.arange(k) - q * factor) for k, q in zip(shape, near_q, strict=True)]
+    q_sd = coarse[np.ix_(*near_q)]
+    gap = np.sqrt(
+        offset[0][:, None, None] ** 2
+        + offset[1][None, :, None] ** 2
+        + offset[2][None, None, :] ** 2
+    )
+    want = np.nonzero(np.abs(q_sd) - gap <= 3 * voxel)
+    flat, got_q, got_gap = sdf_module._band_samples(coarse, n, factor, voxel, 3 * voxel)
+    assert 0 < len(flat) < np.prod(n)
+    np.testing.assert_array_equal(flat, np.ravel_multi_index(want, shape))
+    np.testing.assert_array_equal(got_q, q_sd[want])
+    np.testing.assert_array_equal(got_gap, gap[want])

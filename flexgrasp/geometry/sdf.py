@@ -284,24 +284,12 @@ class SDFGrid(torch.nn.Module):
         # the narrow band made exact: every fine sample within 3 fine voxels of the surface
         # (all that the interpolation near it reads). The field is 1-Lipschitz, so a sample p
         # is at least |sd(q)| - |p - q| from the surface, q its nearest coarse sample.
-        near_q = [
-            np.minimum(np.rint(np.arange(k) / coarse_factor).astype(np.int64), c - 1)
-            for k, c in zip(n[::-1], cn[::-1], strict=True)
-        ]  # (z, y, x) axes
-        offset = [
-            voxel * (np.arange(k) - q * coarse_factor) for k, q in zip(n[::-1], near_q, strict=True)
-        ]
-        q_sd = coarse[np.ix_(*near_q)]
-        gap = np.sqrt(
-            offset[0][:, None, None] ** 2
-            + offset[1][None, :, None] ** 2
-            + offset[2][None, None, :] ** 2
-        )
-        idx = np.nonzero(np.abs(q_sd) - gap <= 3.0 * voxel)
+        flat, q_sd, gap = _band_samples(coarse, n, coarse_factor, voxel, 3.0 * voxel)
+        idx = np.unravel_index(flat, fine.shape)
         pts = np.stack([lo[0] + idx[2] * voxel, lo[1] + idx[1] * voxel, lo[2] + idx[0] * voxel], -1)
         fine = fine.astype(np.float32)
-        lattice = (np.ravel_multi_index(idx, fine.shape), fine.shape, voxel)
-        fine[idx] = _band_values(sdf, pts, q_sd[idx], gap[idx], lattice)
+        lattice = (flat, fine.shape, voxel)
+        fine[idx] = _band_values(sdf, pts, q_sd, gap, lattice)
         return cls(torch.from_numpy(fine), lo, voxel, exact=sdf)
 
     def fill_enclosed(
@@ -504,6 +492,55 @@ class SDFGrid(torch.nn.Module):
             points, self.values[0, 0], self.origin, self.voxel, self.exact.margin_m, within
         )
         return value, grad
+
+
+def _band_samples(
+    coarse: np.ndarray, n: np.ndarray, factor: int, voxel: float, band: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fine samples p of a lattice of ``n`` (x, y, z) samples every ``voxel`` metres that
+    may lie within ``band`` of the surface: |sd(q)| - |p - q| <= band, q the nearest sample
+    of the ``coarse`` lattice (D', H', W') every ``factor`` fine samples. -> (their flat
+    indices (N,) in the fine (z, y, x) lattice, ascending; sd(q) (N,); |p - q| (N,) metres).
+
+    Only coarse samples within band + |p - q| (at most a fine cell's diagonal) of the
+    surface have such neighbours, so only their blocks of fine samples are tested: no array
+    the size of the fine grid but one byte a sample (a third of a grid is in the band on
+    real furniture, ~3 % around a box cupboard). Same samples and values as testing all."""
+    shape = tuple(int(k) for k in n[::-1])  # (z, y, x)
+    near_q = [
+        np.minimum(np.rint(np.arange(k) / factor).astype(np.int64), c - 1)
+        for k, c in zip(shape, coarse.shape, strict=True)
+    ]
+    # |p - q| along each axis, per fine index: 0 or one voxel
+    offset = [voxel * (np.arange(k) - q * factor) for k, q in zip(shape, near_q, strict=True)]
+    reach = float(np.sqrt(sum(np.abs(o).max(initial=0.0) ** 2 for o in offset)))
+    centres = np.nonzero(np.abs(coarse) - reach <= band * (1 + 1e-9) + 1e-12)
+    q_of = np.abs(coarse[centres])
+    # each such coarse sample's block of fine samples (those whose nearest coarse sample it
+    # is: a run of indices per axis), tested at once by broadcasting (M, bz, by, bx)
+    blocks, inside = [], []
+    for axis, (c_idx, q, k, c) in enumerate(zip(centres, near_q, shape, coarse.shape, strict=True)):
+        start = np.searchsorted(q, np.arange(c))  # each coarse index's first fine index
+        count = np.diff(np.append(start, k))
+        run = np.arange(int(count.max()))
+        fine_idx = start[c_idx][:, None] + run[None]
+        ok = run[None] < count[c_idx][:, None]
+        fine_idx = np.where(ok, fine_idx, 0)
+        view = [slice(None)] + [None] * 3
+        view[axis + 1] = slice(None)
+        blocks.append(fine_idx[tuple(view)])
+        inside.append((ok, offset[axis][fine_idx] ** 2, tuple(view)))
+    (okz, oz, vz), (oky, oy, vy), (okx, ox, vx) = inside
+    gap = np.sqrt(oz[vz] + oy[vy] + ox[vx])
+    keep = okz[vz] & oky[vy] & okx[vx] & (q_of[:, None, None, None] - gap <= band)
+    mask = np.zeros(shape, dtype=bool)
+    mask[tuple(np.broadcast_to(b, keep.shape)[keep] for b in blocks)] = True
+    flat = np.flatnonzero(mask)  # ascending
+    z, rest = np.divmod(flat, shape[1] * shape[2])
+    y, x = np.divmod(rest, shape[2])
+    gap = np.sqrt(offset[0][z] ** 2 + offset[1][y] ** 2 + offset[2][x] ** 2)
+    q_flat = (near_q[0][z] * coarse.shape[1] + near_q[1][y]) * coarse.shape[2] + near_q[2][x]
+    return flat, coarse.reshape(-1)[q_flat], gap
 
 
 def _band_values(
