@@ -182,3 +182,20 @@ def test_grasp_prior_training_is_reproducible(anny_hand, tmp_path):
         for key, value in a[part].items():
             assert torch.equal(value, b[part][key]), (part, key)
     assert a["refine_iters"] == 1 and a["meta"]["settings"]["networks"]["refine_iters"] == 2
+
+
+def test_object_code_is_negative_inside_the_object_only():
+    """With faces, the object's grid is negative exactly at the lattice points inside the
+    mesh (its winding number's side), and the distance to the surface samples elsewhere."""
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    mesh.apply_scale((0.03, 0.05, 0.02))  # an ellipsoid: the axes cannot be mixed up
+    mesh.apply_translation([0.3, -0.2, 0.9])  # the code centres it
+    code = ObjectCode.build(mesh.vertices, mesh.faces, voxel_m=0.004)
+    values = code.grid.values[0, 0].numpy()
+    n = values.shape[0]
+    axis = code.grid.origin[0].item() + 0.004 * np.arange(n)
+    z, y, x = np.meshgrid(axis, axis, axis, indexing="ij")
+    radius = np.sqrt((x / 0.03) ** 2 + (y / 0.05) ** 2 + (z / 0.02) ** 2)
+    clear = np.abs(radius - 1.0) > 0.1  # off the faceted surface
+    np.testing.assert_array_equal((values < 0)[clear], (radius < 1.0)[clear])
+    assert (values < 0).sum() > 500

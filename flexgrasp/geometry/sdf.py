@@ -433,20 +433,33 @@ class SDFGrid(torch.nn.Module):
         half = float(half_m)
         n = int(np.ceil(2 * half / voxel_m)) + 1
         axis = -half + voxel_m * np.arange(n)
-        gz, gy, gx = np.meshgrid(axis, axis, axis, indexing="ij")
-        lattice = np.stack([gx, gy, gz], -1).reshape(-1, 3)
+
+        def lattice(flat: np.ndarray) -> np.ndarray:  # flat (z, y, x) indices -> (N, 3)
+            z, rest = np.divmod(flat, n * n)
+            y, x = np.divmod(rest, n)
+            return np.stack([axis[x], axis[y], axis[z]], -1)
+
         occupied = np.ones((n, n, n), dtype=bool)
         ijk = np.clip(np.round((pts + half) / voxel_m).astype(int), 0, n - 1)
         occupied[ijk[:, 2], ijk[:, 1], ijk[:, 0]] = False
         dist = (distance_transform_edt(occupied) * voxel_m).reshape(-1)
         near = np.flatnonzero(dist < exact_within_m)
-        dist[near], _ = cKDTree(pts).query(lattice[near])
+        dist[near], _ = cKDTree(pts).query(lattice(near))
         if inside is not None:
             v, f = np.asarray(inside[0], dtype=np.float64), np.asarray(inside[1], dtype=np.int64)
             # only lattice points inside the bounding box can be inside the mesh
-            box = np.all((lattice >= v.min(0)) & (lattice <= v.max(0)), axis=1)
-            wn = igl.fast_winding_number(v, f, lattice[box])
-            dist[np.flatnonzero(box)[wn > 0.5]] *= -1
+            iz, iy, ix = (
+                np.flatnonzero((axis >= v[:, k].min()) & (axis <= v[:, k].max())) for k in (2, 1, 0)
+            )
+            box = ((iz[:, None, None] * n + iy[None, :, None]) * n + ix[None, None, :]).reshape(-1)
+            q = lattice(box)
+            # Warp's winding number where it can (the same sides as libigl's on the lattices
+            # of all 52 GRAB objects, in about half the time), else libigl's
+            bvh = mesh_bvh(v, f)
+            solid = None if bvh is None else bvh.inside(q)
+            if solid is None:
+                solid = igl.fast_winding_number(v, f, q) > 0.5
+            dist[box[solid]] *= -1
         values = torch.tensor(dist.reshape(n, n, n), dtype=torch.float32)
         origin = torch.full((3,), -half, dtype=torch.float32).numpy()
         return cls(values, origin, voxel_m)
