@@ -398,3 +398,17 @@ def test_band_samples_are_those_of_the_whole_grid(n):
     np.testing.assert_array_equal(flat, np.ravel_multi_index(want, shape))
     np.testing.assert_array_equal(got_q, q_sd[want])
     np.testing.assert_array_equal(got_gap, gap[want])
+
+
+def test_distance_transform_is_scipys():
+    from scipy.ndimage import distance_transform_edt
+
+    rng = np.random.default_rng(1)
+    for mask in (
+        rng.random((9, 14, 11)) > 0.03,
+        np.ones((3, 4, 5), bool),
+        np.zeros((2, 2, 2), bool),
+    ):
+        np.testing.assert_array_equal(
+            sdf_module._distance_transform(mask), distance_transform_edt(mask)
+        )

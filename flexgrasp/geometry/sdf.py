@@ -21,6 +21,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Sequence
 
+import edt
 import igl
 import numpy as np
 import torch
@@ -339,7 +340,7 @@ class SDFGrid(torch.nn.Module):
         box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
         solid = ~free[box] | pocket[box]
         solid[z[box[0]] <= floor_z] = True  # below the floor counts as solid here too
-        depth = distance_transform_edt(solid) * self.voxel
+        depth = _distance_transform(solid) * self.voxel
         sub = vals[box]
         sub[torch.from_numpy(pocket[box])] = -torch.from_numpy(
             np.maximum(depth[pocket[box]] - 0.5 * self.voxel, 0.5 * self.voxel)
@@ -394,7 +395,7 @@ class SDFGrid(torch.nn.Module):
             box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
             solid = band[box].copy()
             solid[below[:top][box[0]]] = True
-            depth = distance_transform_edt(solid) * voxel
+            depth = _distance_transform(solid) * voxel
             # sure only where every voxel beyond the box (above it, beside it) is further
             # away than the free voxel found inside it; below the box is floor, solid
             k = np.ix_(*[np.arange(a, b) for a, b in zip(lo, hi, strict=True)])
@@ -442,7 +443,7 @@ class SDFGrid(torch.nn.Module):
         occupied = np.ones((n, n, n), dtype=bool)
         ijk = np.clip(np.round((pts + half) / voxel_m).astype(int), 0, n - 1)
         occupied[ijk[:, 2], ijk[:, 1], ijk[:, 0]] = False
-        dist = (distance_transform_edt(occupied) * voxel_m).reshape(-1)
+        dist = (_distance_transform(occupied) * voxel_m).reshape(-1)
         near = np.flatnonzero(dist < exact_within_m)
         dist[near], _ = cKDTree(pts).query(lattice(near))
         if inside is not None:
@@ -505,6 +506,18 @@ class SDFGrid(torch.nn.Module):
             points, self.values[0, 0], self.origin, self.voxel, self.exact.margin_m, within
         )
         return value, grad
+
+
+def _distance_transform(mask: np.ndarray) -> np.ndarray:
+    """(D, H, W) bool -> float64 (D, H, W): each True voxel's Euclidean distance (voxels) to
+    the nearest False one, as scipy's ``distance_transform_edt`` gives it, bit for bit: the
+    squared distances are integers, exact in the ``edt`` package's float32 (below 2^24), and
+    their square roots are taken here in float64. ``edt`` runs on torch's threads and took a
+    seventh to a third of scipy's time (the bench's wall: 0.3 s of scipy's per fill)."""
+    if mask.all():  # no False voxel: scipy's answer (edt's is infinite)
+        return distance_transform_edt(mask)
+    squared = edt.edtsq(mask, parallel=max(1, torch.get_num_threads()))
+    return np.sqrt(squared, dtype=np.float64)
 
 
 def _band_samples(
