@@ -543,22 +543,23 @@ def _band_samples(
     centres = np.nonzero(np.abs(coarse) - reach <= band * (1 + 1e-9) + 1e-12)
     q_of = np.abs(coarse[centres])
     # each such coarse sample's block of fine samples (those whose nearest coarse sample it
-    # is: a run of indices per axis), tested at once by broadcasting (M, bz, by, bx)
-    blocks, inside = [], []
+    # is: a run of indices per axis), tested at once by broadcasting to (M, bz, by, bx)
+    blocks, valid, squared = [], [], []
     for axis, (c_idx, q, k, c) in enumerate(zip(centres, near_q, shape, coarse.shape, strict=True)):
         start = np.searchsorted(q, np.arange(c))  # each coarse index's first fine index
         count = np.diff(np.append(start, k))
         run = np.arange(int(count.max()))
-        fine_idx = start[c_idx][:, None] + run[None]
-        ok = run[None] < count[c_idx][:, None]
-        fine_idx = np.where(ok, fine_idx, 0)
-        view = [slice(None)] + [None] * 3
-        view[axis + 1] = slice(None)
-        blocks.append(fine_idx[tuple(view)])
-        inside.append((ok, offset[axis][fine_idx] ** 2, tuple(view)))
-    (okz, oz, vz), (oky, oy, vy), (okx, ox, vx) = inside
-    gap = np.sqrt(oz[vz] + oy[vy] + ox[vx])
-    keep = okz[vz] & oky[vy] & okx[vx] & (q_of[:, None, None, None] - gap <= band)
+        ok = run[None] < count[c_idx][:, None]  # (M, b): within the coarse sample's run
+        fine_idx = np.where(ok, start[c_idx][:, None] + run[None], 0)
+        along = [slice(None)] + [None] * 3  # this axis of the (M, bz, by, bx) block
+        along[axis + 1] = slice(None)
+        along = tuple(along)
+        blocks.append(fine_idx[along])
+        valid.append(ok[along])
+        squared.append((offset[axis][fine_idx] ** 2)[along])
+    # |p - q| summed z, y, x, as below and as a test of every sample sums it: the same bits
+    gap = np.sqrt(squared[0] + squared[1] + squared[2])
+    keep = valid[0] & valid[1] & valid[2] & (q_of[:, None, None, None] - gap <= band)
     mask = np.zeros(shape, dtype=bool)
     mask[tuple(np.broadcast_to(b, keep.shape)[keep] for b in blocks)] = True
     flat = np.flatnonzero(mask)  # ascending
