@@ -4,6 +4,7 @@ renders."""
 import json
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -74,6 +75,21 @@ def _read_png(path):
     import matplotlib.image as mpimg
 
     return mpimg.imread(path)[..., :3]
+
+
+def _settled_screenshot(page, path, colours, timeout_s: float = 90.0) -> np.ndarray:
+    """The page's screenshot once every colour of ``colours`` is on screen, or the last one
+    taken by ``timeout_s``: the scene fades in over seconds, and a busy machine (another
+    job's CPU, swiftshader's WebGL on the CPU) took longer than any fixed wait."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        page.screenshot(str(path))
+        img = _read_png(path)
+        if all(_colourful_share(img, rgb) > 0.002 for rgb in colours):
+            return img
+        if time.monotonic() > deadline:
+            return img
+        time.sleep(2.0)
 
 
 def test_exports(result_dir, tmp_path):
@@ -157,8 +173,7 @@ def test_static_html_export_renders_without_a_server(result_dir, tmp_path):
     assert "__VISER_EMBED_DATA__" in html.read_text()[:2_000_000]
     with headless_page(html.as_uri(), settle_s=10) as page:
         assert page.evaluate("document.querySelectorAll('canvas').length") >= 1
-        page.screenshot(str(tmp_path / "static.png"))
-    img = _read_png(tmp_path / "static.png")
+        img = _settled_screenshot(page, tmp_path / "static.png", distinct_colors(3))
     for rgb in distinct_colors(3):
         assert _colourful_share(img, rgb) > 0.002  # each sample's colour is on screen
 
@@ -171,10 +186,9 @@ def test_live_viewer_serves_the_meshes_to_a_browser(result_dir, tmp_path):
     try:
         with headless_page(f"http://127.0.0.1:{server.get_port()}", settle_s=12) as page:
             assert len(server.get_clients()) == 1  # the page connected and got the scene
-            page.screenshot(str(tmp_path / "live.png"))
+            img = _settled_screenshot(page, tmp_path / "live.png", distinct_colors(3))
     finally:
         server.stop()
-    img = _read_png(tmp_path / "live.png")
     assert img.std() > 0.02  # not blank
     for rgb in distinct_colors(3):
         assert _colourful_share(img, rgb) > 0.002
