@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -23,7 +24,7 @@ import roma
 import torch
 from scipy.spatial import cKDTree
 
-from flexgrasp.config import Config
+from flexgrasp.config import Config, GeometryConfig
 from flexgrasp.geometry.rotations import as_rotmat, axis_rotation
 from flexgrasp.geometry.sampling import farthest_point_sampling
 from flexgrasp.geometry.sdf import ExactSDF, SDFGrid
@@ -335,18 +336,29 @@ class GraspProblem:
         self.device = torch.device(cfg.models.device)
         obj = scene.object_mesh
         self.object_center = torch.tensor(scene.object_center, dtype=torch.float32)
-        self.object_code = self.grasp_prior.prepare(
-            np.asarray(obj.vertices, dtype=np.float32), np.asarray(obj.faces)
-        )
         self.left_grasp_prior = self.left_object_code = None
         if self.two_handed:
             self.left_grasp_prior = MirroredGraspPrior(self.grasp_prior)
             #: the left grasp's hand (the mirror image of the right hand model)
             self.left_hand_model = self.left_grasp_prior.hand
-            self.left_object_code = self.left_grasp_prior.prepare(
-                np.asarray(obj.vertices, dtype=np.float32), np.asarray(obj.faces)
-            )
-        # obstacles: exact field (metrics, refinement) and its grid around the reachable region
+        # the object's code is built on a thread beside the obstacles' grid: each leaves a
+        # core idle at times (numpy, scipy), and both release the GIL in Warp and edt
+        object_v, object_f = np.asarray(obj.vertices, dtype=np.float32), np.asarray(obj.faces)
+        with ThreadPoolExecutor(1, thread_name_prefix="flexgrasp-object") as pool:
+            codes = [pool.submit(self.grasp_prior.prepare, object_v, object_f)]
+            if self.two_handed:
+                codes.append(pool.submit(self.left_grasp_prior.prepare, object_v, object_f))
+            self._prepare_obstacles(scene, g, obstacle_exact)
+            self.object_code = codes[0].result()
+            if self.two_handed:
+                self.left_object_code = codes[1].result()
+        self._vertex_subsets(s.hand_match_vertices, s.wrist_weight, reach_head)
+
+    def _prepare_obstacles(
+        self, scene: Scene, g: GeometryConfig, obstacle_exact: ExactSDF | None
+    ) -> None:
+        """The obstacles' exact field (metrics, refinement) and its grid around the region a
+        body can reach from the object (:class:`SDFGrid`), pockets filled, floor solid."""
         self.obstacle_exact = obstacle_exact
         if self.obstacle_exact is None and scene.obstacles:
             self.obstacle_exact = ExactSDF(scene.obstacles, margin_m=g.obstacle_margin_m)
@@ -373,7 +385,6 @@ class GraspProblem:
                     )
                 if g.solid_floor:
                     self.obstacle_grid.solid_floor()
-        self._vertex_subsets(s.hand_match_vertices, s.wrist_weight, reach_head)
 
     def _vertex_subsets(self, hand_count: int, wrist_weight: float, reach_head: bool) -> None:
         vs = self.body.vertex_sets
