@@ -70,11 +70,11 @@ def _leaves(c: Candidates) -> Candidates:
     )
 
 
-def _serve(conn, problems: list[GraspProblem], threads: int) -> None:
+def _serve(conn, problems: list[GraspProblem]) -> None:
     """A helper's loop: requests (problem index, rows, refine, full) -> ("ok", total, terms,
     gradients) or ("error", traceback), until the parent sends None or hangs up."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-    torch.set_num_threads(threads)
+    torch.set_num_threads(1)  # GNU OpenMP's pool does not survive the fork (StepSplit)
     while True:
         try:
             request = conn.recv()
@@ -105,11 +105,11 @@ def _serve(conn, problems: list[GraspProblem], threads: int) -> None:
 class _Helper:
     """One forked helper process and the parent's end of its pipe."""
 
-    def __init__(self, problems: list[GraspProblem], threads: int) -> None:
+    def __init__(self, problems: list[GraspProblem]) -> None:
         ctx = multiprocessing.get_context("fork")
         self.conn, child = ctx.Pipe()
         self.process = ctx.Process(
-            target=_serve, args=(child, problems, threads), daemon=True, name="flexgrasp-step"
+            target=_serve, args=(child, problems), daemon=True, name="flexgrasp-step"
         )
         self.process.start()
         child.close()
@@ -242,7 +242,7 @@ class StepSplit:
     def _start(self, count: int) -> None:
         torch.set_num_threads(1)
         while len(self.helpers) < count:
-            self.helpers.append(_Helper(self.problems, 1))
+            self.helpers.append(_Helper(self.problems))
 
     def _send(self, helper: _Helper, request) -> bool:
         try:
