@@ -348,10 +348,15 @@ class GraspProblem:
             codes = [pool.submit(self.grasp_prior.prepare, object_v, object_f)]
             if self.two_handed:
                 codes.append(pool.submit(self.left_grasp_prior.prepare, object_v, object_f))
+            # and the object's exact surface for the contact step, there rather than after
+            # the search (~50 ms: its hierarchy and the check of its pseudo-normal's sides)
+            surface = pool.submit(lambda: self.object_exact.bvh) if self.contact_steps else None
             self._prepare_obstacles(scene, g, obstacle_exact)
             self.object_code = codes[0].result()
             if self.two_handed:
                 self.left_object_code = codes[1].result()
+            if surface is not None:
+                surface.result()
         self._vertex_subsets(s.hand_match_vertices, s.wrist_weight, reach_head)
 
     def _prepare_obstacles(
