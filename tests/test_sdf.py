@@ -412,3 +412,62 @@ def test_distance_transform_is_scipys():
         np.testing.assert_array_equal(
             sdf_module._distance_transform(mask), distance_transform_edt(mask)
         )
+
+
+def _sheet(centre: np.ndarray, rotation: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """A square sheet of no thickness (two triangles), 40 cm across, and its normal."""
+    u, w = rotation[:, 1] * 0.2, rotation[:, 2] * 0.2
+    corners = [centre - u - w, centre + u - w, centre + u + w, centre - u + w]
+    return trimesh.Trimesh(corners, [[0, 1, 2], [0, 2, 3]], process=False), rotation[:, 0]
+
+
+def _sheet_points_read_outside(voxel: float, centre: np.ndarray, rotation: np.ndarray) -> float:
+    """The share of points within 0.9 margins of a sheet that the grid reads outside."""
+    sheet, normal = _sheet(centre, rotation)
+    exact = ExactSDF([sheet], margin_m=MARGIN)
+    box = np.array([[-0.25, -0.25, 0.25], [0.25, 0.25, 0.75]])  # the lattice stays put
+    grid = SDFGrid.from_exact(exact, voxel_m=voxel, padding_m=0.05, bounds=box)
+    rng = np.random.default_rng(0)
+    along = rng.uniform(-0.15, 0.15, (2, 3000))
+    p = (
+        centre
+        + along[0][:, None] * rotation[:, 1]
+        + along[1][:, None] * rotation[:, 2]
+        + rng.uniform(-0.9, 0.9, 3000)[:, None] * MARGIN * normal
+    )
+    return float((grid(torch.tensor(p, dtype=torch.float32)).numpy() >= 0).mean())
+
+
+def _sheet_placements(voxel: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Sheets facing x at offsets across a cell of the lattice (samples at x = -0.3 + k voxel),
+    mid-cell among them, and a few tilted ones."""
+    rng = np.random.default_rng(3)
+    out = [
+        (np.array([-0.3 + (round(0.3 / voxel) + f) * voxel, 0.0, 0.5]), np.eye(3))
+        for f in np.linspace(0.3, 0.7, 9)
+    ]
+    for _ in range(4):
+        r = trimesh.transformations.random_rotation_matrix(rng.random(3))[:3, :3]
+        out.append((np.array([0.0, 0.0, 0.5]) + rng.uniform(0, voxel, 3), r))
+    return out
+
+
+@pytest.mark.parametrize("voxel", [0.01, 0.015, 0.02])
+def test_a_sheet_of_no_thickness_stays_solid_at_any_offset_in_its_cell(voxel):
+    assert (
+        SDFGrid(
+            torch.zeros(2, 2, 2),
+            np.zeros(3),
+            0.01,
+            exact=ExactSDF([_sheet(np.zeros(3), np.eye(3))[0]], margin_m=MARGIN),
+        ).refine_band_m
+        == 0.0025
+    )
+    for centre, rotation in _sheet_placements(voxel):
+        assert _sheet_points_read_outside(voxel, centre, rotation) == 0.0
+
+
+def test_without_the_widened_band_the_fast_presets_voxels_lose_sheets(monkeypatch):
+    monkeypatch.setattr(sdf_module, "_SHEET_SLACK_M", -1.0)  # the band: refine_m alone
+    worst = max(_sheet_points_read_outside(0.015, c, r) for c, r in _sheet_placements(0.015))
+    assert worst > 0.3

@@ -65,6 +65,9 @@ def _sign_check_points(meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh]) -> n
     return np.concatenate([around, box])
 
 
+#: how far (m) :attr:`SDFGrid.refine_band_m` reaches past the most that a sheet's slab reads
+_SHEET_SLACK_M = 0.001
+
 #: distances (m) below which :meth:`ExactSDF.inside_at` takes a point to be on the surface:
 #: far above the float32 error of a closest point a few metres from the origin (~1e-7 m)
 _ON_SURFACE_M = 1e-6
@@ -226,7 +229,8 @@ class SDFGrid(torch.nn.Module):
     exact, refine_m: where the interpolated value is within ``refine_m`` of zero, the exact
     field decides (value and gradient). Interpolation errs by a millimetre or two at concave
     corners and edges of thin panels, so this keeps the sign right near the surface at the
-    cost of exact queries for the few points that are that close.
+    cost of exact queries for the few points that are that close. The band is widened where
+    the voxel is coarse enough to hide a sheet (:attr:`refine_band_m`).
     """
 
     def __init__(
@@ -469,13 +473,33 @@ class SDFGrid(torch.nn.Module):
         """points (..., 3) metres -> signed distance (...), differentiable w.r.t. points."""
         return _TrilinearSDF.apply(points, self)
 
+    @property
+    def refine_band_m(self) -> float:
+        """Where the exact field decides: interpolated values within this (m) of zero.
+
+        ``refine_m``, or more where the voxel is coarse: furniture from libraries is full of
+        sheets of no thickness (the benches' kitchen wall: 168 standing free, up to 72 cm
+        across), solid only by the margin m, a slab of 2m. A sheet crossing a cell a from
+        the nearest sample (voxel v) reads 2a - 2a^2 / v - m there, up to v / 2 - m
+        mid-cell, where both neighbouring samples lie outside the slab: at 1.5 cm voxels and
+        a 5 mm margin, 2.5 mm, as much as the default band, so a sheet at about a tenth of
+        the offsets within a cell vanished from the field (every point within 1 mm of it read
+        outside at the worst; 17 % of its slab on average). Across the cell the slab reads
+        at most a little more (an axis-aligned sheet is the worst: 3.3 mm at 1.5 cm, at a = m;
+        a tilted one averages nearer corners), so a band of v / 2 - m + 1 mm finds every point
+        in it (sheets flat and tilted at 1, 1.5 and 2 cm: tests/test_sdf.py); at 1 cm voxels
+        and the default margin it is ``refine_m`` itself. 0 still means no exact reads."""
+        if self.refine_m <= 0 or self.exact is None:
+            return self.refine_m
+        return max(self.refine_m, self.voxel / 2 - self.exact.margin_m + _SHEET_SLACK_M)
+
     def value_and_grad(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Without autograd: (N,) values and (N, 3) gradients."""
         p = points.detach().reshape(-1, 3)
         fused = trilinear_value_grad(self.values[0, 0], self.origin, self.voxel, p)
         value, grad = _trilinear(self, p) if fused is None else fused
         if self.exact is not None and self.refine_m > 0:
-            near = torch.nonzero(value.abs() < self.refine_m).squeeze(1)
+            near = torch.nonzero(value.abs() < self.refine_band_m).squeeze(1)
             if len(near):
                 sd, g = self._exact_near(p[near])
                 value[near] = torch.as_tensor(sd, dtype=value.dtype, device=value.device)
@@ -498,10 +522,10 @@ class SDFGrid(torch.nn.Module):
         if bvh is None:
             return self.exact.value_and_grad(points.cpu().numpy())
         # where the raw surface should be, by the lattice's reading of the thickened one (within
-        # refine_m) and its error (about a cell's diagonal): it bounds the closest-point
+        # refine_band_m) and its error (about a cell's diagonal): it bounds the closest-point
         # search, which returns the same face whatever the bound (a point with no face that
         # close is searched again without it)
-        within = self.refine_m + self.exact.margin_m + self.voxel * 3**0.5
+        within = self.refine_band_m + self.exact.margin_m + self.voxel * 3**0.5
         value, grad, _ = bvh.signed_distance_near_grid(
             points, self.values[0, 0], self.origin, self.voxel, self.exact.margin_m, within
         )
