@@ -452,7 +452,7 @@ def _sheet_placements(voxel: float) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-@pytest.mark.parametrize("voxel", [0.01, 0.015, 0.02])
+@pytest.mark.parametrize("voxel", [0.01, 0.015, 0.02, 0.025])
 def test_a_sheet_of_no_thickness_stays_solid_at_any_offset_in_its_cell(voxel):
     assert (
         SDFGrid(

@@ -67,6 +67,11 @@ def _sign_check_points(meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh]) -> n
 
 #: how far (m) :attr:`SDFGrid.refine_band_m` reaches past the most that a sheet's slab reads
 _SHEET_SLACK_M = 0.001
+#: interpolated gradients shorter than this mark where the lattice flattens over a sheet that
+#: its samples straddle (the field's own gradient has length 1): along the sheet's normal
+#: |v - 2a| / v, under 0.5 wherever its slab reads above ``refine_m`` (voxels up to 2 cm);
+#: tilted sheets and the slab's edges asked for 0.8 (0.7 lost 1 % of a slab at 2.5 cm)
+_FLAT_GRADIENT = 0.8
 
 #: distances (m) below which :meth:`ExactSDF.inside_at` takes a point to be on the surface:
 #: far above the float32 error of a closest point a few metres from the origin (~1e-7 m)
@@ -475,7 +480,8 @@ class SDFGrid(torch.nn.Module):
 
     @property
     def refine_band_m(self) -> float:
-        """Where the exact field decides: interpolated values within this (m) of zero.
+        """Where the exact field decides: interpolated values within ``refine_m`` of zero, and
+        within this (m) where the interpolated gradient is shorter than ``_FLAT_GRADIENT``.
 
         ``refine_m``, or more where the voxel is coarse: furniture from libraries is full of
         sheets of no thickness (the benches' kitchen wall: 168 standing free, up to 72 cm
@@ -488,7 +494,11 @@ class SDFGrid(torch.nn.Module):
         at most a little more (an axis-aligned sheet is the worst: 3.3 mm at 1.5 cm, at a = m;
         a tilted one averages nearer corners), so a band of v / 2 - m + 1 mm finds every point
         in it (sheets flat and tilted at 1, 1.5 and 2 cm: tests/test_sdf.py); at 1 cm voxels
-        and the default margin it is ``refine_m`` itself. 0 still means no exact reads."""
+        and the default margin it is ``refine_m`` itself. 0 still means no exact reads. Only
+        where the lattice flattens: over such a slab the interpolated gradient is |v - 2a| / v
+        long, where the field's own is 1; widened everywhere, the band had moved the fast
+        preset's hands 2.85 -> 3.24 mm from their grasps on the benchmark's boxes (seeds 0-2),
+        where no sheet is."""
         if self.refine_m <= 0 or self.exact is None:
             return self.refine_m
         return max(self.refine_m, self.voxel / 2 - self.exact.margin_m + _SHEET_SLACK_M)
@@ -499,7 +509,12 @@ class SDFGrid(torch.nn.Module):
         fused = trilinear_value_grad(self.values[0, 0], self.origin, self.voxel, p)
         value, grad = _trilinear(self, p) if fused is None else fused
         if self.exact is not None and self.refine_m > 0:
-            near = torch.nonzero(value.abs() < self.refine_band_m).squeeze(1)
+            close = value.abs() < self.refine_m
+            band = self.refine_band_m
+            if band > self.refine_m:  # and where the lattice flattens: a sheet mid-cell
+                flat = grad.square().sum(-1) < _FLAT_GRADIENT**2
+                close |= (value.abs() < band) & flat
+            near = torch.nonzero(close).squeeze(1)
             if len(near):
                 sd, g = self._exact_near(p[near])
                 value[near] = torch.as_tensor(sd, dtype=value.dtype, device=value.device)
