@@ -181,8 +181,8 @@ class GeometryConfig:
     sdf_padding_m: float = 0.10  # grid extends this far beyond the obstacles
     sdf_max_voxels: int = 24_000_000  # the voxel grows (with a warning) past this count
     # the search reads exact distances where the grid is within this of the surface (0: the
-    # grid alone), widened to voxel / 2 - margin + 1 mm where that is more, so that no sheet
-    # of no thickness hides between samples (SDFGrid.refine_band_m); the metrics are exact
+    # grid alone), and within voxel / 2 - margin + 1 mm where the grid flattens, so that no
+    # sheet of no thickness hides between samples (SDFGrid.refine_band_m); metrics: exact
     sdf_refine_m: float = 0.0025
     # free pockets the obstacles enclose (a closed cabinet of thin panels) count as solid in
     # the optimizer's grid (SDFGrid.fill_enclosed); the metrics keep the meshes as they are

@@ -480,25 +480,23 @@ class SDFGrid(torch.nn.Module):
 
     @property
     def refine_band_m(self) -> float:
-        """Where the exact field decides: interpolated values within ``refine_m`` of zero, and
-        within this (m) where the interpolated gradient is shorter than ``_FLAT_GRADIENT``.
+        """How near zero (m) an interpolated value is read from the exact field where the
+        lattice flattens (its interpolated gradient shorter than ``_FLAT_GRADIENT``);
+        elsewhere ``refine_m`` decides (0: no exact reads).
 
-        ``refine_m``, or more where the voxel is coarse: furniture from libraries is full of
-        sheets of no thickness (the benches' kitchen wall: 168 standing free, up to 72 cm
-        across), solid only by the margin m, a slab of 2m. A sheet crossing a cell a from
-        the nearest sample (voxel v) reads 2a - 2a^2 / v - m there, up to v / 2 - m
-        mid-cell, where both neighbouring samples lie outside the slab: at 1.5 cm voxels and
-        a 5 mm margin, 2.5 mm, as much as the default band, so a sheet at about a tenth of
-        the offsets within a cell vanished from the field (every point within 1 mm of it read
-        outside at the worst; 17 % of its slab on average). Across the cell the slab reads
-        at most a little more (an axis-aligned sheet is the worst: 3.3 mm at 1.5 cm, at a = m;
-        a tilted one averages nearer corners), so a band of v / 2 - m + 1 mm finds every point
-        in it (sheets flat and tilted at 1, 1.5 and 2 cm: tests/test_sdf.py); at 1 cm voxels
-        and the default margin it is ``refine_m`` itself. 0 still means no exact reads. Only
-        where the lattice flattens: over such a slab the interpolated gradient is |v - 2a| / v
-        long, where the field's own is 1; widened everywhere, the band had moved the fast
-        preset's hands 2.85 -> 3.24 mm from their grasps on the benchmark's boxes (seeds 0-2),
-        where no sheet is."""
+        Furniture from libraries is full of sheets of no thickness (the benches' kitchen wall:
+        168 standing free, up to 72 cm across), solid only by the margin m, a slab 2m thick.
+        Crossing a cell a from the nearest sample (voxel v), a sheet reads 2a - 2a^2 / v - m
+        by interpolation, v / 2 - m mid-cell, where both neighbouring samples lie outside its
+        slab: at the fast preset's 1.5 cm and 5 mm that is 2.5 mm, the default band itself,
+        and at about a tenth of the offsets within a cell the sheet vanished from the field
+        (up to 86 % of its slab read outside). The slab reads at most a little more (3.3 mm
+        at 1.5 cm; an axis-aligned sheet is the worst), so v / 2 - m + 1 mm finds all of it
+        (sheets flat and tilted at 1-2.5 cm: tests/test_sdf.py). Over such a slab the lattice
+        flattens, the interpolated gradient |v - 2a| / v long along the sheet's normal where
+        the field's own is 1, so only there is the band wider: everywhere, it had moved the
+        fast preset's hands 2.85 -> 3.24 mm from their grasps on the benchmark's boxes, which
+        have no sheets. At 1 cm voxels and the default margin it is ``refine_m`` itself."""
         if self.refine_m <= 0 or self.exact is None:
             return self.refine_m
         return max(self.refine_m, self.voxel / 2 - self.exact.margin_m + _SHEET_SLACK_M)
