@@ -77,7 +77,7 @@ def test_a_split_search_gives_the_one_process_result(models, demo_scene, alone, 
     # helpers while a batch makes two parts of 16 or more; the threads shared out meanwhile
     by_size = {survivors: (n, threads) for survivors, n, threads in seen}
     assert by_size[96] == by_size[48] == (processes - 1, 1)  # one thread each
-    assert by_size[24] == (0, 1)  # unsplit: the helpers stopped, one thread to the end
+    assert by_size[24] == (0, processes)
     assert helpers() == []
 
 

@@ -24,12 +24,9 @@ threads or more and at most ``search.step_processes``: one process per thread, e
 thread, since GNU OpenMP's thread pool does not survive a fork (a helper on two threads
 hung at its first parallel product). A worker of ``--workers``, given one thread, never
 splits; a process with more threads than ``search.step_processes`` steps alone on all of
-them. Once the batch shrinks below two parts the helpers stop, but the parent keeps its one
-thread until the search ends: two threads meet at a barrier after each of a step's
-operations, and wait there whenever the machine's host takes a core (32 candidates, a
-step: 22-25 against 28-29 ms when quiet, 55-84 against 198-227 ms with 30-50 % of the time
-stolen); batches too small to split from the start run on one thread too. A helper that
-dies is replaced by the parent stepping its rows itself, with a warning.
+them. The parent gets its threads back when the batch shrinks below two parts or the
+search ends. A helper that dies is replaced by the parent stepping its rows itself, with a
+warning.
 """
 
 from __future__ import annotations
@@ -165,7 +162,6 @@ class StepSplit:
         split = cpu and can_fork() and 2 <= self.threads <= int(processes)
         self.processes = self.threads if split else 1
         self.helpers: list[_Helper] = []
-        self.narrowed = False  # this process on one thread (until close)
 
     def bounds(self, rows: int) -> list[int]:
         """Where the parts of a batch of ``rows`` candidates begin and end: [0, ..., rows],
@@ -188,8 +184,6 @@ class StepSplit:
         bounds = self.bounds(len(c))
         parts = len(bounds) - 1
         if parts == 1:
-            if self.processes > 1:  # a batch too small to split: one thread (module docstring)
-                self._narrow()
             return _step_rows(problem, c, refine, full)
         if len(self.helpers) < parts - 1:
             self._start(parts - 1)
@@ -243,15 +237,10 @@ class StepSplit:
         """Stop the helpers once no batch of these ``sizes`` is split any more (batches
         only shrink in a search)."""
         if self.helpers and all(self.parts(n) == 1 for n in sizes):
-            self._stop_helpers()
-
-    def _narrow(self) -> None:
-        if not self.narrowed:
-            torch.set_num_threads(1)
-            self.narrowed = True
+            self.close()
 
     def _start(self, count: int) -> None:
-        self._narrow()
+        torch.set_num_threads(1)
         while len(self.helpers) < count:
             self.helpers.append(_Helper(self.problems))
 
@@ -285,17 +274,13 @@ class StepSplit:
         )
         self.processes = 1  # no new helpers: the others finish the steps they have
 
-    def _stop_helpers(self) -> None:
-        for helper in self.helpers:
-            helper.close()
-        self.helpers = []
-
     def close(self) -> None:
         """Stop the helpers and give this process its threads back."""
-        self._stop_helpers()
-        if self.narrowed:
+        for helper in self.helpers:
+            helper.close()
+        if self.helpers:
             torch.set_num_threads(self.threads)
-            self.narrowed = False
+        self.helpers = []
 
 
 __all__ = ["StepSplit", "can_fork"]
