@@ -85,9 +85,8 @@ def _settled_screenshot(page, path, colours, timeout_s: float = 90.0) -> np.ndar
     while True:
         page.screenshot(str(path))
         img = _read_png(path)
-        if all(_colourful_share(img, rgb) > 0.002 for rgb in colours):
-            return img
-        if time.monotonic() > deadline:
+        settled = all(_colourful_share(img, rgb) > 0.002 for rgb in colours)
+        if settled or time.monotonic() > deadline:
             return img
         time.sleep(2.0)
 

@@ -507,11 +507,10 @@ class SDFGrid(torch.nn.Module):
         fused = trilinear_value_grad(self.values[0, 0], self.origin, self.voxel, p)
         value, grad = _trilinear(self, p) if fused is None else fused
         if self.exact is not None and self.refine_m > 0:
-            close = value.abs() < self.refine_m
-            band = self.refine_band_m
+            size, band = value.abs(), self.refine_band_m
+            close = size < self.refine_m
             if band > self.refine_m:  # and where the lattice flattens: a sheet mid-cell
-                flat = grad.square().sum(-1) < _FLAT_GRADIENT**2
-                close |= (value.abs() < band) & flat
+                close |= (size < band) & (grad.square().sum(-1) < _FLAT_GRADIENT**2)
             near = torch.nonzero(close).squeeze(1)
             if len(near):
                 sd, g = self._exact_near(p[near])
