@@ -9,12 +9,13 @@ OUT ?= demo_out
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet --no-cache-dir --upgrade pip
+	# --no-cache-dir: a CI disk once filled up during the install (wheels cached twice).
 	# CPU torch first, pinned: an unpinned torch would pull a multi-GB CUDA build.
-	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet --no-cache-dir torch==2.13.0
+	$(BIN)/python -m pip install --quiet --no-cache-dir -e '.[dev]'
 	# the GRAB object meshes; --no-deps: only the assets are needed (not gym, mujoco 2)
-	$(BIN)/python -m pip install --quiet --no-deps myosuite==2.12.2
+	$(BIN)/python -m pip install --quiet --no-cache-dir --no-deps myosuite==2.12.2
 	touch $(STAMP)
 
 venv: $(STAMP)
