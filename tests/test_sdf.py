@@ -230,33 +230,82 @@ def test_exact_refinement_takes_the_side_from_the_lattice():
         assert torch.equal(bounded[0], value) and torch.equal(bounded[1], grad)
 
 
-def test_band_shares_winding_numbers_between_neighbours(monkeypatch):
-    """Band samples the surface separates from their coarse sample take the side of a
-    checkerboard neighbour with its own winding number where their free balls meet: on
-    closed panels the grid is the one every sample's own winding number gives, from fewer
-    winding numbers; on the open shelf at most 1 in 10,000 samples takes another side."""
+def test_grid_carries_winding_numbers_across_triangles(monkeypatch):
+    """The grid's samples take the winding number of a sample near them plus the signed
+    count of the triangles between (coarse samples from the even ones, band samples from
+    their coarse sample): on closed panels the grid is bit for bit the one every sample's
+    own winding number gives, from under half the winding numbers; on the open shelf (a
+    panel missing a face) at most 1 in 10,000 samples takes another side."""
+    from flexgrasp.geometry.warp_kernels import MeshBVH
 
-    band_values, inside_at = sdf_module._band_values, ExactSDF.inside_at
+    inside_at, winding = ExactSDF.inside_at, MeshBVH.winding
+    band_values = sdf_module._band_values
     for meshes, closed in ((_cabinet(True), True), (_open_shelf(), False)):
         sdf = ExactSDF(meshes, margin_m=MARGIN)
-        queried: list[int] = []  # the samples given their own winding numbers
+        if sdf.bvh is None:
+            pytest.skip("warp is not importable here")
+        counted: list[int] = []  # the samples given their own winding numbers
         monkeypatch.setattr(
-            ExactSDF,
-            "inside_at",
-            lambda s, p, d, n=queried: n.append(len(p)) or inside_at(s, p, d),
+            ExactSDF, "inside_at", lambda s, p, d, n=counted: n.append(len(p)) or inside_at(s, p, d)
         )
-        shared = SDFGrid.from_exact(sdf, voxel_m=0.01).values
-        n_shared, queried[:] = sum(queried), []
         monkeypatch.setattr(
-            sdf_module, "_band_values", lambda s, p, q, g, lattice=None: band_values(s, p, q, g)
+            MeshBVH, "winding", lambda s, p, n=counted: n.append(len(p)) or winding(s, p)
         )
-        own = SDFGrid.from_exact(sdf, voxel_m=0.01).values
-        monkeypatch.setattr(sdf_module, "_band_values", band_values)
-        assert n_shared < 0.95 * sum(queried)
+        carried = SDFGrid.from_exact(sdf, voxel_m=0.01).values
+        n_carried, counted[:] = sum(counted), []
+        # every sample its own: the coarse samples queried, the band's unsure ones by inside_at
+        monkeypatch.setattr(
+            sdf_module, "_lattice_values", lambda s, p, shape: s.query(p)[0].reshape(shape)
+        )
+        monkeypatch.setattr(
+            sdf_module, "_band_values", lambda s, p, q, g, anchors=None: band_values(s, p, q, g)
+        )
+        own_values = SDFGrid.from_exact(sdf, voxel_m=0.01).values
+        monkeypatch.undo()
+        # the band's own winding numbers and those of the coarse samples' queries
+        n_own = sum(counted) + int(np.prod([np.ceil((k - 1) / 3) + 1 for k in own_values.shape]))
+        # (the open shelf's samples lie on its faces' planes, or near its open face's rim)
+        assert n_carried < (0.5 if closed else 0.9) * n_own
         # a sample differs only by its side, its distance its own: d - m against -d - m
-        differ = shared != own
-        assert torch.allclose((shared + own)[differ], torch.tensor(-2 * MARGIN), atol=1e-6)
-        assert differ.sum().item() <= (0 if closed else 1e-4 * own.numel())
+        differ = carried != own_values
+        assert torch.allclose((carried + own_values)[differ], torch.tensor(-2 * MARGIN), atol=1e-6)
+        assert differ.sum().item() <= (0 if closed else 1e-4 * own_values.numel())
+
+
+def test_segment_crossings_give_the_jumps_of_the_winding_number():
+    """w(end) = w(start) + the signed count of crossed triangles on closed meshes (to the fast
+    winding number's error); a segment through an edge or lying in a face's plane is unsure;
+    closed meshes have no rims, an open box has the rim of its missing face."""
+    from flexgrasp.geometry.warp_kernels import CROSSING_UNSURE
+
+    box = trimesh.creation.box(extents=(0.4, 0.4, 0.4))
+    sdf = ExactSDF([box, trimesh.creation.icosphere(3, 0.3)], margin_m=0.0)
+    if sdf.bvh is None or sdf.bvh.crossings(np.zeros((1, 3)), np.ones((1, 3))) is None:
+        pytest.skip("warp cannot compute crossings here")
+    rng = np.random.default_rng(2)
+    a = rng.uniform(-0.5, 0.5, (50_000, 3))
+    step = rng.normal(size=a.shape)
+    b = a + step / np.linalg.norm(step, axis=1, keepdims=True) * rng.uniform(0, 0.1, (len(a), 1))
+    count = sdf.bvh.crossings(a, b)
+    sure = count != CROSSING_UNSURE
+    assert sure.mean() > 0.999 and (count[sure] != 0).sum() > 1_000
+    jump = sdf.bvh.winding(b)[sure] - sdf.bvh.winding(a)[sure]
+    assert np.abs(jump - count[sure]).max() < 0.02
+    # into the box through its face (+1), out (-1); along an edge of it and in its plane: unsure
+    lone = ExactSDF(box, margin_m=0.0).bvh
+    starts = np.array([[0.05, 0.02, 0.5], [0.0, 0.0, 0.0], [0.2, 0.2, 0.5], [-0.5, 0.2, 0.1]])
+    ends = np.array([[0.05, 0.02, 0.1], [0.5, 0.1, 0.0], [0.2, 0.2, 0.1], [0.5, 0.2, 0.1]])
+    assert lone.crossings(starts, ends).tolist() == [1, -1, CROSSING_UNSURE, CROSSING_UNSURE]
+    # rims: none on closed meshes (vertices repeated per face merge by position), the four
+    # edges of the missing face on an open box
+    split = trimesh.Trimesh(box.vertices[box.faces].reshape(-1, 3), np.arange(36).reshape(12, 3))
+    assert ExactSDF(split).rims[0] is None
+    side = np.all(box.vertices[box.faces][:, :, 0] == -0.2, axis=1)  # the -x face's two
+    open_box = trimesh.Trimesh(box.vertices, box.faces[~side], process=False)
+    tree, spacing = ExactSDF(open_box).rims
+    assert side.sum() == 2 and np.all(tree.data[:, 0] == -0.2)  # all on the missing face's rim
+    assert np.all(np.abs(tree.data[:, 1:]).max(axis=1) == pytest.approx(0.2))  # its edges
+    assert len(tree.data) >= 4 * 0.4 / spacing
 
 
 def _cabinet(front: bool) -> list[trimesh.Trimesh]:
@@ -396,7 +445,7 @@ def test_band_samples_are_those_of_the_whole_grid(n):
     flat, got_q, got_gap = sdf_module._band_samples(coarse, n, factor, voxel, 3 * voxel)
     assert 0 < len(flat) < np.prod(n)
     np.testing.assert_array_equal(flat, np.ravel_multi_index(want, shape))
-    np.testing.assert_array_equal(got_q, q_sd[want])
+    np.testing.assert_array_equal(coarse.reshape(-1)[got_q], q_sd[want])
     np.testing.assert_array_equal(got_gap, gap[want])
 
 

@@ -30,7 +30,13 @@ import trimesh
 from scipy.ndimage import distance_transform_edt, find_objects, label
 from scipy.spatial import cKDTree
 
-from flexgrasp.geometry.warp_kernels import MeshBVH, mesh_bvh, scale_rows, trilinear_value_grad
+from flexgrasp.geometry.warp_kernels import (
+    CROSSING_UNSURE,
+    MeshBVH,
+    mesh_bvh,
+    scale_rows,
+    trilinear_value_grad,
+)
 
 
 def _merge(meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh]) -> tuple[np.ndarray, np.ndarray]:
@@ -76,6 +82,15 @@ _FLAT_GRADIENT = 0.8
 #: distances (m) below which :meth:`ExactSDF.inside_at` takes a point to be on the surface:
 #: far above the float32 error of a closest point a few metres from the origin (~1e-7 m)
 _ON_SURFACE_M = 1e-6
+#: :meth:`ExactSDF.inside_across` carries a winding number along a segment of length L only
+#: max(this, 0.75 L) metres from every rim: at distance r, the segment turns the winding
+#: number by at most atan(L / 2r) / pi around a straight rim (0.19 at 0.75 L, 0.18 for the
+#: 2.6 cm of a 1.5 cm lattice cell's diagonal at 2 cm), less than :data:`_WINDING_MARGIN`
+_RIM_CLEARANCE_M = 0.02
+#: ... and only where the carried winding number is this far from 1/2
+_WINDING_MARGIN = 0.25
+#: the spacing (metres) of the points along the rims that stand for them
+_RIM_SPACING_M = 0.004
 
 
 class ExactSDF:
@@ -180,6 +195,61 @@ class ExactSDF:
             out[on] = self.query(p[on])[0] + self.margin_m < 0
         return out
 
+    def inside_across(
+        self, points: np.ndarray, dist: np.ndarray, anchors: np.ndarray, anchor_of: np.ndarray
+    ) -> np.ndarray:
+        """(N,) bool: :meth:`inside_at` for points (N, 3) at distances ``dist`` (N,), each near
+        one of ``anchors`` (M, 3) (``anchor_of`` (N,) int): the winding number at the anchor
+        plus the signed count of the triangles that the segment from it to the point crosses.
+
+        The generalized winding number jumps by exactly 1 across a triangle and is smooth
+        elsewhere; it varies fast only around the rims of holes (an open edge: turning once
+        around one takes it through a whole unit). So the count decides where the segment
+        keeps clear of every rim (:data:`_RIM_CLEARANCE_M`) and the sum is not within
+        :data:`_WINDING_MARGIN` of 1/2; elsewhere (and where the count is not sure: the
+        segment touches an edge, a vertex or a triangle's plane; and on the surface) the
+        point gets its own winding number. One winding number an anchor rather than one a
+        point: a crossing count costs ~1/100 of a winding number."""
+        p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        dist = np.asarray(dist)
+        bvh = self.bvh
+        if bvh is None or self.normal_sign or not len(p):
+            return self.inside_at(p, dist)
+        used, slot = np.unique(anchor_of, return_inverse=True)
+        winding = bvh.winding(anchors[used])
+        starts = anchors[used][slot]
+        count = bvh.crossings(starts, p) if winding is not None else None
+        if count is None:  # this Warp has neither kernel
+            return self.inside_at(p, dist)
+        total = winding[slot] + count
+        length = np.linalg.norm(p - starts, axis=1)
+        own = (count == CROSSING_UNSURE) | (dist <= _ON_SURFACE_M)
+        # an anchor's own number needs no margin
+        own |= (np.abs(total - 0.5) < _WINDING_MARGIN) & (length > 0)
+        rims, spacing = self.rims
+        ask = np.flatnonzero(~own & (length > 0))
+        if rims is not None and len(ask):
+            # the segment's distance to the rims, at least: its midpoint's, less its half
+            # length and half the rims' sample spacing
+            half = 0.5 * length[ask]
+            clear = np.maximum(_RIM_CLEARANCE_M, 1.5 * half) + half + 0.5 * spacing
+            mid = 0.5 * (p[ask] + starts[ask])
+            near = rims.query(mid, distance_upper_bound=float(clear.max()), workers=-1)[0]
+            own[ask[near < clear]] = True
+        out = total > 0.5
+        if own.any():
+            out[own] = self.inside_at(p[own], dist[own])
+        return out
+
+    @property
+    def rims(self) -> tuple[cKDTree | None, float]:
+        """(a tree of points every few millimetres along the meshes' rims, their spacing in
+        metres): the edges where the surface ends (None: no rim, closed meshes), found with
+        the vertices merged by position (furniture often repeats a vertex per face)."""
+        if getattr(self, "_rims", None) is None:
+            self._rims = _rim_samples(self.vertices, self.faces, _RIM_SPACING_M)
+        return self._rims
+
     def unsigned_distance(self, points: np.ndarray) -> np.ndarray:
         """points (N, 3) finite -> distance (N,) to the surface itself (no margin, no sign)."""
         p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
@@ -283,7 +353,8 @@ class SDFGrid(torch.nn.Module):
         cn = np.ceil((n - 1) / coarse_factor).astype(int) + 1
         coarse_axes = [lo[i] + np.arange(cn[i]) * voxel * coarse_factor for i in range(3)]
         cz, cy, cx = np.meshgrid(coarse_axes[2], coarse_axes[1], coarse_axes[0], indexing="ij")
-        coarse = sdf.query(np.stack([cx, cy, cz], -1).reshape(-1, 3))[0].reshape(cz.shape)
+        coarse_pts = np.stack([cx, cy, cz], -1).reshape(-1, 3)
+        coarse = _lattice_values(sdf, coarse_pts, cz.shape)
         # upsampled, for the samples far from every surface
         fine = F.interpolate(
             torch.from_numpy(coarse).float()[None, None],
@@ -294,12 +365,12 @@ class SDFGrid(torch.nn.Module):
         # the narrow band made exact: every fine sample within 3 fine voxels of the surface
         # (all that the interpolation near it reads). The field is 1-Lipschitz, so a sample p
         # is at least |sd(q)| - |p - q| from the surface, q its nearest coarse sample.
-        flat, q_sd, gap = _band_samples(coarse, n, coarse_factor, voxel, 3.0 * voxel)
+        flat, q_flat, gap = _band_samples(coarse, n, coarse_factor, voxel, 3.0 * voxel)
         idx = np.unravel_index(flat, fine.shape)
         pts = np.stack([lo[0] + idx[2] * voxel, lo[1] + idx[1] * voxel, lo[2] + idx[0] * voxel], -1)
         fine = fine.astype(np.float32)
-        lattice = (flat, fine.shape, voxel)
-        fine[idx] = _band_values(sdf, pts, q_sd, gap, lattice)
+        q_sd = coarse.reshape(-1)[q_flat]
+        fine[idx] = _band_values(sdf, pts, q_sd, gap, (q_flat, coarse_pts))
         return cls(torch.from_numpy(fine), lo, voxel, exact=sdf)
 
     def fill_enclosed(
@@ -556,13 +627,58 @@ def _distance_transform(mask: np.ndarray) -> np.ndarray:
     return np.sqrt(squared, dtype=np.float64)
 
 
+def _lattice_values(sdf: ExactSDF, points: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
+    """:meth:`ExactSDF.query`'s thickened signed distances (D, H, W) at the lattice ``points``
+    (D * H * W, 3) (flattened (z, y, x)), from winding numbers at the samples of even indices
+    only: each other sample takes its side across the segment from the even one at or below
+    it (:meth:`ExactSDF.inside_across`; on the furniture wall 12k of 58k coarse samples get
+    their own). The same values as ``query`` wherever the sides agree: its distances are the
+    distance kernel's, bit for bit, and thickened in float32 as there."""
+    if sdf.bvh is None or sdf.normal_sign:
+        return sdf.query(points)[0].reshape(shape)
+    dist = sdf.unsigned_distance(points)
+    idx = np.indices(shape).reshape(3, -1)
+    anchor_of = np.ravel_multi_index(idx - idx % 2, shape)
+    inside = sdf.inside_across(points, dist, points, anchor_of)
+    d32 = dist.astype(np.float32)
+    return (np.where(inside, -d32, d32) - sdf.margin_m).astype(np.float64).reshape(shape)
+
+
+def _rim_samples(
+    vertices: np.ndarray, faces: np.ndarray, spacing: float
+) -> tuple[cKDTree | None, float]:
+    """Points at most ``spacing`` apart along the rims of a triangle soup (V, 3), (F, 3): the
+    edges whose uses by the faces do not cancel (as many times a -> b as b -> a), with the
+    vertices merged by exact position. -> (a tree of them or None: no rim, ``spacing``)."""
+    _, same = np.unique(np.ascontiguousarray(vertices), axis=0, return_inverse=True)
+    f = same.reshape(-1)[faces]
+    a = f.reshape(-1)
+    b = f[:, [1, 2, 0]].reshape(-1)
+    n = np.int64(same.max() + 1)
+    key = np.minimum(a, b) * n + np.maximum(a, b)
+    edges, slot = np.unique(key, return_inverse=True)
+    net = np.bincount(slot, weights=np.where(a < b, 1.0, -1.0), minlength=len(edges))
+    rim = edges[net != 0]
+    if not len(rim):
+        return None, spacing
+    position = np.zeros((int(n), 3))
+    position[same.reshape(-1)] = vertices
+    start, end = position[rim // n], position[rim % n]
+    steps = np.maximum(np.ceil(np.linalg.norm(end - start, axis=1) / spacing), 1).astype(int)
+    which = np.repeat(np.arange(len(rim)), steps + 1)
+    t = np.arange(len(which)) - np.repeat(np.cumsum(steps + 1) - (steps + 1), steps + 1)
+    t = t / steps[which]
+    return cKDTree(start[which] + t[:, None] * (end - start)[which]), spacing
+
+
 def _band_samples(
     coarse: np.ndarray, n: np.ndarray, factor: int, voxel: float, band: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The fine samples p of a lattice of ``n`` (x, y, z) samples every ``voxel`` metres that
     may lie within ``band`` of the surface: |sd(q)| - |p - q| <= band, q the nearest sample
     of the ``coarse`` lattice (D', H', W') every ``factor`` fine samples. -> (their flat
-    indices (N,) in the fine (z, y, x) lattice, ascending; sd(q) (N,); |p - q| (N,) metres).
+    indices (N,) in the fine (z, y, x) lattice, ascending; q's flat index (N,) in the coarse
+    lattice; |p - q| (N,) metres).
 
     Only coarse samples within band + |p - q| (at most a fine cell's diagonal) of the
     surface have such neighbours, so only their blocks of fine samples are tested: no array
@@ -603,7 +719,7 @@ def _band_samples(
     y, x = np.divmod(rest, shape[2])
     gap = np.sqrt(offset[0][z] ** 2 + offset[1][y] ** 2 + offset[2][x] ** 2)
     q_flat = (near_q[0][z] * coarse.shape[1] + near_q[1][y]) * coarse.shape[2] + near_q[2][x]
-    return flat, coarse.reshape(-1)[q_flat], gap
+    return flat, q_flat, gap
 
 
 def _band_values(
@@ -611,24 +727,23 @@ def _band_values(
     pts: np.ndarray,
     q_sd: np.ndarray,
     gap: np.ndarray,
-    lattice: tuple[np.ndarray, tuple[int, int, int], float] | None = None,
+    anchors: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Exact signed distances (thickened) at the band samples ``pts`` (N, 3), given each
-    one's nearest coarse sample: its exact (thickened) value ``q_sd`` (N,) and distance
-    ``gap`` (N,) metres; ``lattice``: the samples' flat indices (N,) in the fine grid of
-    that shape (D, H, W) and voxel (m), to share winding numbers between neighbours.
+    one's nearest coarse sample q: its exact (thickened) value ``q_sd`` (N,) and distance
+    ``gap`` (N,) metres; ``anchors``: q's index (N,) into the coarse samples' positions
+    (M, 3), from which the winding number is carried across the triangles between.
 
     The winding number costs 5-10x the closest point, and real furniture puts a third of a
     grid in the band, so the side is carried wherever no surface can lie between two points
     whose distances are known: where |p - q| is less than the sum of their distances to the
-    surface, their free balls meet, and the segment between them lies in the two. First
-    from q (76 % of the band of a furniture wall, against 67 % where one ball had to hold
-    the other point); then, of the rest, half (one colour of a 3D checkerboard) get their
-    own winding numbers and the other half the side of such a neighbour wherever their balls
-    meet (:func:`_neighbour_sides`). Only the samples the surface separates from q and from
-    every such neighbour need their own winding number. (Across the holes of a
-    non-watertight mesh the winding number crosses 1/2 in free space; there the carried
-    sign may differ, as it does between the fast winding number's approximation orders.)"""
+    surface, their free balls meet, and the segment between them lies in the two (76 % of
+    the band of a furniture wall, against 67 % where one ball had to hold the other point).
+    The rest take q's winding number plus the signed count of the triangles the segment
+    q -> p crosses (:meth:`ExactSDF.inside_across`): one winding number per coarse sample
+    rather than per fine one. (Across the holes of a non-watertight mesh the winding number
+    crosses 1/2 in free space; there the carried sign may differ, as it does between the
+    fast winding number's approximation orders.)"""
     dist = sdf.unsigned_distance(pts)
     q_raw = q_sd + sdf.margin_m  # the surface's own signed distance at q
     inside = q_raw < 0
@@ -636,64 +751,13 @@ def _band_values(
     # than the float32 error of the distances (points on a face's plane are common)
     tol = 1e-4
     sure = (np.abs(q_raw) > tol) & (gap + tol < dist + np.abs(q_raw))
-
-    def own_sides(which: np.ndarray) -> None:
-        if len(which):
-            inside[which] = sdf.inside_at(pts[which], dist[which])
-
     unsure = np.flatnonzero(~sure)
-    if lattice is None:
-        own_sides(unsure)
-    else:
-        first, second, source = _neighbour_sides(*lattice, unsure, dist, tol)
-        own_sides(first)
-        carried = source >= 0
-        inside[second[carried]] = inside[first[source[carried]]]
-        own_sides(second[~carried])
+    if len(unsure) and anchors is None:
+        inside[unsure] = sdf.inside_at(pts[unsure], dist[unsure])
+    elif len(unsure):
+        q_index, q_points = anchors
+        inside[unsure] = sdf.inside_across(pts[unsure], dist[unsure], q_points, q_index[unsure])
     return (np.where(inside, -dist, dist) - sdf.margin_m).astype(np.float32)
-
-
-def _neighbour_sides(
-    flat: np.ndarray,
-    shape: tuple[int, int, int],
-    voxel: float,
-    unsure: np.ndarray,
-    dist: np.ndarray,
-    tol: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Split the band samples ``unsure`` (indices into the band, whose flat lattice indices
-    ``flat`` (N,) ascend in a grid of ``shape`` (D, H, W)) by the colour of a 3D checkerboard:
-    ``first`` (x + y + z even) and ``second``; returns (first, second, source), source
-    (len(second),) the position in ``first`` of a 6-neighbour whose free ball meets the
-    sample's (voxel + ``tol`` < the sum of their distances ``dist`` (N,) m), -1 where none.
-
-    Only neighbours with their own winding numbers lend a side: a side carried on from
-    sample to sample would follow the free space through a missing face into a panel that
-    the winding number calls solid."""
-    nz, ny, nx = shape
-    z, rest = np.divmod(flat[unsure], ny * nx)
-    y, x = np.divmod(rest, nx)
-    even = (x + y + z) % 2 == 0
-    first, second = unsure[even], unsure[~even]
-    source = np.full(len(second), -1, dtype=np.int64)
-    if not len(first):
-        return first, second, source
-    first_flat = flat[first]
-    at, d = flat[second], dist[second]
-    x, y, z = x[~even], y[~even], z[~even]
-    for step, valid in (
-        (1, x < nx - 1),
-        (-1, x > 0),
-        (nx, y < ny - 1),
-        (-nx, y > 0),
-        (ny * nx, z < nz - 1),
-        (-ny * nx, z > 0),
-    ):
-        nb = at + step
-        j = np.minimum(np.searchsorted(first_flat, nb), len(first) - 1)
-        take = valid & (source < 0) & (first_flat[j] == nb) & (voxel + tol < d + dist[first[j]])
-        source[take] = j[take]
-    return first, second, source
 
 
 def _trilinear(grid: SDFGrid, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

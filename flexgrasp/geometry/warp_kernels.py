@@ -496,6 +496,127 @@ def _winding_kernel():
     return winding_inside
 
 
+#: The signed count of the mesh's triangles that the segment a -> b crosses (+1 from a
+#: triangle's front, the side its counter-clockwise normal points to, to its back; -1 the
+#: other way), in double precision, over the triangles of the hierarchy's leaves that the
+#: segment's box overlaps; :data:`CROSSING_UNSURE` where the segment meets a triangle at an
+#: edge or a vertex or ends on it (1e-7 of a barycentric coordinate, 0.1 micrometre of the
+#: plane): there a crossing may count twice or not at all. An end in a triangle's plane but
+#: beside it sees it edge on, with no solid angle: it counts nothing (lattices often lie in
+#: the planes of furniture's faces, which a grid's bounds start from).
+_CROSSINGS_SNIPPET = r"""
+    wp::Mesh mesh = wp::mesh_get(id);
+    const double PLANE = 1e-7, EDGE = 1e-7;
+    const double a0 = a[0], a1 = a[1], a2 = a[2];
+    const double d0 = b[0] - a0, d1 = b[1] - a1, d2 = b[2] - a2;
+    const float lo0 = wp::min(a[0], b[0]) - 1e-6f, hi0 = wp::max(a[0], b[0]) + 1e-6f;
+    const float lo1 = wp::min(a[1], b[1]) - 1e-6f, hi1 = wp::max(a[1], b[1]) + 1e-6f;
+    const float lo2 = wp::min(a[2], b[2]) - 1e-6f, hi2 = wp::max(a[2], b[2]) + 1e-6f;
+    int stack[64];
+    stack[0] = *mesh.bvh.root;
+    int count = 1, sum = 0;
+    while (count) {
+        const int node = stack[--count];
+        const wp::BVHPackedNodeHalf nl = wp::bvh_load_node(mesh.bvh.node_lowers, node);
+        const wp::BVHPackedNodeHalf nu = wp::bvh_load_node(mesh.bvh.node_uppers, node);
+        if (nl.x > hi0 || nl.y > hi1 || nl.z > hi2 || nu.x < lo0 || nu.y < lo1 || nu.z < lo2)
+            continue;
+        if (!nl.b) {
+            stack[count++] = nl.i;
+            stack[count++] = nu.i;
+            continue;
+        }
+        for (int k = nl.i; k < nu.i; ++k) {
+            const int f = wp::bvh_load_int(mesh.bvh.primitive_indices, k);
+            const wp::vec3 p = mesh.points[mesh.indices[3 * f]];
+            const wp::vec3 q = mesh.points[mesh.indices[3 * f + 1]];
+            const wp::vec3 r = mesh.points[mesh.indices[3 * f + 2]];
+            const double e0 = (double)q[0] - p[0], e1 = (double)q[1] - p[1];
+            const double e2 = (double)q[2] - p[2], g0 = (double)r[0] - p[0];
+            const double g1 = (double)r[1] - p[1], g2 = (double)r[2] - p[2];
+            const double n0 = e1 * g2 - e2 * g1, n1 = e2 * g0 - e0 * g2, n2 = e0 * g1 - e1 * g0;
+            const double nn = sqrt(n0 * n0 + n1 * n1 + n2 * n2);
+            if (nn < 1e-20) continue;  // no area: no solid angle, nothing to cross
+            const double pa0 = a0 - p[0], pa1 = a1 - p[1], pa2 = a2 - p[2];
+            const double da = (n0 * pa0 + n1 * pa1 + n2 * pa2) / nn;
+            const double db = da + (n0 * d0 + n1 * d1 + n2 * d2) / nn;
+            if ((da > PLANE && db > PLANE) || (da < -PLANE && db < -PLANE)) continue;
+            const double ee = e0 * e0 + e1 * e1 + e2 * e2, eg = e0 * g0 + e1 * g1 + e2 * g2;
+            const double gg = g0 * g0 + g1 * g1 + g2 * g2, den = ee * gg - eg * eg;
+            // the smallest barycentric coordinate of the point a + t (b - a) projected on
+            // the triangle's plane (< 0: beside it)
+            auto least = [&](double t) {
+                const double x0 = pa0 + t * d0, x1 = pa1 + t * d1, x2 = pa2 + t * d2;
+                const double xe = x0 * e0 + x1 * e1 + x2 * e2, xg = x0 * g0 + x1 * g1 + x2 * g2;
+                const double v = (gg * xe - eg * xg) / den, w = (ee * xg - eg * xe) / den;
+                const double u = 1.0 - v - w, vw = v < w ? v : w;
+                return u < vw ? u : vw;
+            };
+            const bool a_on = fabs(da) <= PLANE, b_on = fabs(db) <= PLANE;
+            if (a_on || b_on) {
+                // an end in the plane sees the triangle edge on (no solid angle) unless it
+                // lies on it: then it is on the surface, and nothing is sure
+                if ((a_on && least(0.0) >= -EDGE) || (b_on && least(1.0) >= -EDGE))
+                    return CROSSING_UNSURE;
+                continue;
+            }
+            const double at = least(da / (da - db));
+            if (at < -EDGE) continue;  // beside the triangle
+            if (at <= EDGE) return CROSSING_UNSURE;  // through an edge or a vertex
+            sum += da > 0.0 ? 1 : -1;
+        }
+    }
+    return sum;
+"""
+#: what :data:`_CROSSINGS_SNIPPET` returns where a crossing is not sure
+CROSSING_UNSURE = 1 << 20
+
+
+@functools.cache
+def _crossing_kernels():
+    """(the winding number's value at points, the signed crossings of segments): kernels in a
+    module of their own, so that a Warp whose headers lack what they call loses these only.
+    None where unusable."""
+    wp = _warp()
+    if wp is None:
+        return None
+
+    @wp.func_native("return wp::mesh_query_winding_number(mesh, p, accuracy);")
+    def winding_number(mesh: wp.uint64, p: wp.vec3, accuracy: float) -> float:
+        return wp.float32(0.0)  # never run (the snippet is)
+
+    @wp.func_native(_CROSSINGS_SNIPPET.replace("CROSSING_UNSURE", str(CROSSING_UNSURE)))
+    def crossings(id: wp.uint64, a: wp.vec3, b: wp.vec3) -> int:
+        return 0  # never run (the snippet is)
+
+    @wp.kernel(module="unique")
+    def winding_values(
+        mesh: wp.uint64,
+        pts: wp.array(dtype=wp.vec3),
+        accuracy: float,
+        out_winding: wp.array(dtype=wp.float32),
+    ):
+        i = wp.tid()
+        out_winding[i] = winding_number(mesh, pts[i], accuracy)
+
+    @wp.kernel(module="unique")
+    def segment_crossings(
+        mesh: wp.uint64,
+        pts: wp.array(dtype=wp.vec3),
+        ends: wp.array(dtype=wp.vec3),
+        out_crossings: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid()
+        out_crossings[i] = crossings(mesh, pts[i], ends[i])
+
+    try:
+        wp.load_module(winding_values.module, device="cpu")
+        wp.load_module(segment_crossings.module, device="cpu")
+    except Exception:  # noqa: BLE001 - not compilable with this Warp: the callers fall back
+        return None
+    return winding_values, segment_crossings
+
+
 class MeshBVH:
     """A triangle mesh with its bounding-volume hierarchy, built once (Warp ``wp.Mesh``):
     exact closest points, and the inside/outside sign from the fast generalized winding
@@ -572,6 +693,43 @@ class MeshBVH:
         inside = torch.empty(len(np.reshape(points, (-1, 3))), dtype=torch.int32)
         self._run(kernel, points, [inside], min_items=1000, extra=[self.accuracy])
         return inside.numpy().astype(bool)
+
+    def winding(self, points: np.ndarray) -> np.ndarray | None:
+        """points (N, 3) finite -> (N,) float32: the generalized winding number whose side
+        (above 1/2) :meth:`query` gives. None where this Warp cannot compute it alone."""
+        kernels = _crossing_kernels()
+        if kernels is None:
+            return None
+        out = torch.empty(len(np.reshape(points, (-1, 3))), dtype=torch.float32)
+        self._run(kernels[0], points, [out], min_items=1000, extra=[self.accuracy])
+        return out.numpy()
+
+    def crossings(self, starts: np.ndarray, ends: np.ndarray) -> np.ndarray | None:
+        """Segments starts (N, 3) -> ends (N, 3) -> (N,) int32: the signed count of triangles
+        each crosses (+1 entering a triangle's back), by which the winding number at the end
+        exceeds the one at the start, or :data:`CROSSING_UNSURE` where the segment touches an
+        edge, a vertex or a triangle's plane. None where this Warp cannot compute it."""
+        kernels = _crossing_kernels()
+        if kernels is None:
+            return None
+        ends_t = torch.as_tensor(ends).to(torch.float32).reshape(-1, 3).contiguous()
+        out = torch.empty(len(ends_t), dtype=torch.int32)
+        wp = self._wp
+        kernel = kernels[1]
+        starts_t = torch.as_tensor(starts).to(torch.float32).reshape(-1, 3).contiguous()
+
+        def launch(lo: int, hi: int) -> None:
+            args = [
+                self._mesh.id,
+                array(wp, starts_t[lo:hi], wp.vec3),
+                array(wp, ends_t[lo:hi], wp.vec3),
+                array(wp, out[lo:hi]),
+            ]
+            launch_kernel(wp, kernel, hi - lo, args)
+
+        if len(out):
+            _launch_split(launch, len(out), min_items=2000)
+        return out.numpy()
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """points (N, 3) finite -> unsigned distance (N,) to the closest point: no winding
