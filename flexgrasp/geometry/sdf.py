@@ -250,11 +250,13 @@ class ExactSDF:
             self._rims = _rim_samples(self.vertices, self.faces, _RIM_SPACING_M)
         return self._rims
 
-    def unsigned_distance(self, points: np.ndarray) -> np.ndarray:
-        """points (N, 3) finite -> distance (N,) to the surface itself (no margin, no sign)."""
+    def unsigned_distance(self, points: np.ndarray, bound: np.ndarray | None = None) -> np.ndarray:
+        """points (N, 3) finite -> distance (N,) to the surface itself (no margin, no sign).
+        ``bound`` (N,): distances (m) known to hold (the search starts from them: the same
+        distances, found faster)."""
         p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
         if self.bvh is not None:
-            return self.bvh.distance(p).astype(np.float64)
+            return self.bvh.distance(p, bound).astype(np.float64)
         return self._igl_closest(p)[0]
 
     def _igl_closest(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -744,8 +746,10 @@ def _band_values(
     rather than per fine one. (Across the holes of a non-watertight mesh the winding number
     crosses 1/2 in free space; there the carried sign may differ, as it does between the
     fast winding number's approximation orders.)"""
-    dist = sdf.unsigned_distance(pts)
     q_raw = q_sd + sdf.margin_m  # the surface's own signed distance at q
+    # |sd| is 1-Lipschitz: the surface is within |sd(q)| + |p - q| of p (with float slack),
+    # a bound that halves the closest-point searches on real furniture
+    dist = sdf.unsigned_distance(pts, bound=(np.abs(q_raw) + gap) * (1 + 1e-5) + 1e-6)
     inside = q_raw < 0
     # q's sign counts only off the surface, and the balls must hold the other point by more
     # than the float32 error of the distances (points on a face's plane are common)

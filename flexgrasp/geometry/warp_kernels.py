@@ -462,7 +462,26 @@ def _mesh_kernel():
         out_grad[i] = sign * (p - c) / wp.max(d, 1.0e-12)
         out_winding[i] = winding
 
-    return wp, (closest_point_and_sign, closest_distance, signed_distance_near_grid)
+    @wp.kernel
+    def closest_distance_within(
+        mesh: wp.uint64,
+        pts: wp.array(dtype=wp.vec3),
+        bound: wp.array(dtype=wp.float32),
+        out_dist: wp.array(dtype=wp.float32),
+    ):
+        i = wp.tid()
+        p = pts[i]
+        q = wp.mesh_query_point_no_sign(mesh, p, bound[i])
+        out_dist[i] = wp.float32(-1.0)  # nothing within the bound: searched again
+        if q.result:
+            out_dist[i] = wp.length(p - wp.mesh_eval_position(mesh, q.face, q.u, q.v))
+
+    return wp, (
+        closest_point_and_sign,
+        closest_distance,
+        signed_distance_near_grid,
+        closest_distance_within,
+    )
 
 
 @functools.cache
@@ -636,7 +655,8 @@ class MeshBVH:
         compiled = _mesh_kernel()
         if compiled is None:
             raise RuntimeError("Warp is not usable here")
-        wp, (self._kernel, self._distance_kernel, self._near_grid_kernel) = compiled
+        wp, kernels = compiled
+        self._kernel, self._distance_kernel, self._near_grid_kernel, self._within_kernel = kernels
         self._wp = wp
         self.accuracy = float(accuracy)
         self._points = wp.array(np.asarray(vertices, dtype=np.float32), dtype=wp.vec3, device="cpu")
@@ -731,12 +751,31 @@ class MeshBVH:
             _launch_split(launch, len(out), min_items=2000)
         return out.numpy()
 
-    def distance(self, points: np.ndarray) -> np.ndarray:
+    def distance(self, points: np.ndarray, bound: np.ndarray | None = None) -> np.ndarray:
         """points (N, 3) finite -> unsigned distance (N,) to the closest point: no winding
-        number, ~5x cheaper than :meth:`query`."""
+        number, ~5x cheaper than :meth:`query`. ``bound`` (N,): distances (m) the closest
+        points are known to be within (a point with none there is searched again without)."""
         dist = torch.empty(len(np.reshape(points, (-1, 3))), dtype=torch.float32)
-        self._run(self._distance_kernel, points, [dist], min_items=2000)
-        return dist.numpy()
+        if bound is None:
+            self._run(self._distance_kernel, points, [dist], min_items=2000)
+            return dist.numpy()
+        # the closest-point search prunes by its best distance so far: starting from a bound
+        # that holds, it skips the nodes beyond it from the first, and finds the same face
+        wp = self._wp
+        p = torch.as_tensor(points).detach().to(torch.float32).reshape(-1, 3).contiguous()
+        b = torch.as_tensor(np.asarray(bound, dtype=np.float32)).contiguous()
+
+        def launch(lo: int, hi: int) -> None:
+            args = [self._mesh.id, array(wp, p[lo:hi], wp.vec3), array(wp, b[lo:hi])]
+            launch_kernel(wp, self._within_kernel, hi - lo, args + [array(wp, dist[lo:hi])])
+
+        if len(p):
+            _launch_split(launch, len(p), min_items=2000)
+        out = dist.numpy()
+        missed = np.flatnonzero(out < 0)
+        if len(missed):
+            out[missed] = self.distance(p[missed].numpy())
+        return out
 
     def signed_distance_near_grid(
         self,
