@@ -272,6 +272,18 @@ def test_grid_carries_winding_numbers_across_triangles(monkeypatch):
         assert differ.sum().item() <= (0 if closed else 1e-4 * own_values.numel())
 
 
+def test_bounded_distances_are_the_unbounded_ones():
+    """A bound the closest point is within starts the search there: the same distances, bit
+    for bit; a bound too small is searched again without it."""
+    sdf = ExactSDF(_open_shelf(), margin_m=0.0)
+    if sdf.bvh is None:
+        pytest.skip("warp is not importable here")
+    p = np.random.default_rng(4).uniform([-0.6, -0.3, -0.1], [0.6, 0.6, 1.1], (20_000, 3))
+    d = sdf.bvh.distance(p)
+    assert np.array_equal(sdf.bvh.distance(p, d * (1 + 1e-5) + 1e-6), d)
+    assert np.array_equal(sdf.bvh.distance(p, np.full(len(p), 1e-3)), d)
+
+
 def test_segment_crossings_give_the_jumps_of_the_winding_number():
     """w(end) = w(start) + the signed count of crossed triangles on closed meshes (to the fast
     winding number's error); a segment through an edge or lying in a face's plane is unsure;
