@@ -651,26 +651,58 @@ def _rim_samples(
 ) -> tuple[cKDTree | None, float]:
     """Points at most ``spacing`` apart along the rims of a triangle soup (V, 3), (F, 3): the
     edges whose uses by the faces do not cancel (as many times a -> b as b -> a), with the
-    vertices merged by exact position. -> (a tree of them or None: no rim, ``spacing``)."""
-    _, same = np.unique(np.ascontiguousarray(vertices), axis=0, return_inverse=True)
-    f = same.reshape(-1)[faces]
-    a = f.reshape(-1)
-    b = f[:, [1, 2, 0]].reshape(-1)
-    n = np.int64(same.max() + 1)
-    key = np.minimum(a, b) * n + np.maximum(a, b)
-    edges, slot = np.unique(key, return_inverse=True)
-    net = np.bincount(slot, weights=np.where(a < b, 1.0, -1.0), minlength=len(edges))
-    rim = edges[net != 0]
-    if not len(rim):
+    vertices merged by exact position. -> (a tree of them or None: no rim, ``spacing``).
+
+    An edge balanced by index is balanced by position too, so the net uses are counted by
+    index first (one sort of the 3F directed edges) and only the few unbalanced ones are
+    merged by position: 580k faces in a fraction of the full merge's time."""
+    n = np.int64(len(vertices))
+    a = faces.reshape(-1).astype(np.int64)
+    b = faces[:, [1, 2, 0]].reshape(-1).astype(np.int64)
+    rims = _unbalanced(np.minimum(a, b), np.maximum(a, b), a < b, n)
+    if rims is None:
         return None, spacing
-    position = np.zeros((int(n), 3))
-    position[same.reshape(-1)] = vertices
-    start, end = position[rim // n], position[rim % n]
+    lo, hi, net = rims
+    # the unbalanced edges' ends merged by position; their net uses summed per merged edge
+    ends = np.concatenate([lo, hi])
+    _, same = np.unique(np.ascontiguousarray(vertices[ends]), axis=0, return_inverse=True)
+    same = same.reshape(-1)
+    m = np.int64(same.max() + 1)
+    lo_m, hi_m = same[: len(lo)], same[len(lo) :]
+    flip = lo_m > hi_m
+    key = np.minimum(lo_m, hi_m) * m + np.maximum(lo_m, hi_m)
+    edges, slot = np.unique(key, return_inverse=True)
+    total = np.bincount(slot, weights=np.where(flip, -net, net), minlength=len(edges))
+    keep = np.flatnonzero(total != 0)
+    if not len(keep):
+        return None, spacing
+    position = np.zeros((int(m), 3))
+    position[same] = vertices[ends]
+    start, end = position[edges[keep] // m], position[edges[keep] % m]
     steps = np.maximum(np.ceil(np.linalg.norm(end - start, axis=1) / spacing), 1).astype(int)
-    which = np.repeat(np.arange(len(rim)), steps + 1)
+    which = np.repeat(np.arange(len(keep)), steps + 1)
     t = np.arange(len(which)) - np.repeat(np.cumsum(steps + 1) - (steps + 1), steps + 1)
     t = t / steps[which]
     return cKDTree(start[which] + t[:, None] * (end - start)[which]), spacing
+
+
+def _unbalanced(
+    lo: np.ndarray, hi: np.ndarray, forward: np.ndarray, n: np.int64
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Directed edge uses (lo, hi) (E,) int64 with lo <= hi, ``forward`` (E,): lo -> hi ->
+    the edges whose uses do not cancel: (lo, hi, net uses lo -> hi) (K,), None if none."""
+    key = (lo * n + hi) * 2 + forward
+    used, count = np.unique(key, return_counts=True)
+    edge = used >> 1
+    net = np.where(used & 1, count, -count)
+    # the two directions of an edge are neighbours in the sorted keys
+    first = np.flatnonzero(np.r_[True, edge[1:] != edge[:-1]])
+    net = np.add.reduceat(net, first)
+    edge = edge[first]
+    keep = net != 0
+    if not keep.any():
+        return None
+    return edge[keep] // n, edge[keep] % n, net[keep].astype(np.float64)
 
 
 def _band_samples(
