@@ -12,7 +12,9 @@ Two fields over the same definition ``sd(p) = d_mesh(p) * sign(p) - margin``:
   interpolation (a fused Warp kernel on the CPU): differentiable and fast, for the
   optimizer. ``from_exact`` samples an :class:`ExactSDF` (obstacles) coarse-to-fine: a coarse
   grid everywhere, exact values on the fine grid only in the narrow band where the coarse
-  interpolation cannot decide the sign. ``from_points`` samples the distance to a dense point
+  interpolation cannot decide the sign; the winding number is computed at a few samples
+  and carried to the others across the triangles between (:meth:`ExactSDF.inside_across`).
+  ``from_points`` samples the distance to a dense point
   set of a small object (the grasp prior's object code).
 """
 
