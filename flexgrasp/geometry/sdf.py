@@ -133,7 +133,7 @@ class ExactSDF:
         return sdf
 
     def __getstate__(self) -> dict:  # the Warp mesh does not pickle; it is rebuilt on use
-        return {**self.__dict__, "_bvh": False}
+        return {**self.__dict__, "_bvh": False, "_rims": None}  # the rims too (not sent)
 
     @property
     def bvh(self) -> MeshBVH | None:
