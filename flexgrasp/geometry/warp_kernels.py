@@ -486,7 +486,7 @@ def _mesh_kernel():
 
 @functools.cache
 def _winding_kernel():
-    """A kernel of Warp's own winding number alone (the one that
+    """Kernels of Warp's own winding number alone (its side, its value) (the one that
     ``mesh_query_point_sign_winding_number`` takes its side from, without the closest point
     that query finds first), through a native snippet: in a module of its own, so that a
     Warp whose headers lack the function loses this kernel only. None where unusable."""
@@ -508,11 +508,22 @@ def _winding_kernel():
         i = wp.tid()
         out_inside[i] = wp.where(winding_number(mesh, pts[i], accuracy) > 0.5, 1, 0)
 
+    @wp.kernel(module="unique")
+    def winding_values(
+        mesh: wp.uint64,
+        pts: wp.array(dtype=wp.vec3),
+        accuracy: float,
+        out_winding: wp.array(dtype=wp.float32),
+    ):
+        i = wp.tid()
+        out_winding[i] = winding_number(mesh, pts[i], accuracy)
+
     try:
         wp.load_module(winding_inside.module, device="cpu")
+        wp.load_module(winding_values.module, device="cpu")
     except Exception:  # noqa: BLE001 - no such native function here: the full query serves
         return None
-    return winding_inside
+    return winding_inside, winding_values
 
 
 #: The signed count of the mesh's triangles that the segment a -> b crosses (+1 from a
@@ -592,31 +603,17 @@ CROSSING_UNSURE = 1 << 20
 
 
 @functools.cache
-def _crossing_kernels():
-    """(the winding number's value at points, the signed crossings of segments): kernels in a
-    module of their own, so that a Warp whose headers lack what they call loses these only.
-    None where unusable."""
+def _crossing_kernel():
+    """The signed crossings of segments (:data:`_CROSSINGS_SNIPPET`), in a module of its own,
+    so that a Warp whose headers lack what it calls loses this kernel only. None where
+    unusable."""
     wp = _warp()
     if wp is None:
         return None
 
-    @wp.func_native("return wp::mesh_query_winding_number(mesh, p, accuracy);")
-    def winding_number(mesh: wp.uint64, p: wp.vec3, accuracy: float) -> float:
-        return wp.float32(0.0)  # never run (the snippet is)
-
     @wp.func_native(_CROSSINGS_SNIPPET.replace("CROSSING_UNSURE", str(CROSSING_UNSURE)))
     def crossings(id: wp.uint64, a: wp.vec3, b: wp.vec3) -> int:
         return 0  # never run (the snippet is)
-
-    @wp.kernel(module="unique")
-    def winding_values(
-        mesh: wp.uint64,
-        pts: wp.array(dtype=wp.vec3),
-        accuracy: float,
-        out_winding: wp.array(dtype=wp.float32),
-    ):
-        i = wp.tid()
-        out_winding[i] = winding_number(mesh, pts[i], accuracy)
 
     @wp.kernel(module="unique")
     def segment_crossings(
@@ -629,11 +626,10 @@ def _crossing_kernels():
         out_crossings[i] = crossings(mesh, pts[i], ends[i])
 
     try:
-        wp.load_module(winding_values.module, device="cpu")
         wp.load_module(segment_crossings.module, device="cpu")
     except Exception:  # noqa: BLE001 - not compilable with this Warp: the callers fall back
         return None
-    return winding_values, segment_crossings
+    return segment_crossings
 
 
 class MeshBVH:
@@ -668,20 +664,28 @@ class MeshBVH:
         )
 
     def _run(
-        self, kernel, points, outputs: list, min_items: int, extra: list | None = None
+        self,
+        kernel,
+        points,
+        outputs: list,
+        min_items: int,
+        extra: list | None = None,
+        rows: list | None = None,
     ) -> None:
-        """``kernel(mesh, points, *extra, *outputs)`` over the points (N, 3) (numpy or torch),
-        split over the cores from ``min_items`` points; ``outputs``: torch tensors (N, ...) or
-        (N, 3) vec3."""
+        """``kernel(mesh, points, *rows, *extra, *outputs)`` over the points (N, 3) (numpy or
+        torch), split over the cores from ``min_items`` points; ``rows``: more float inputs,
+        a row a point; ``outputs``: torch tensors (N, ...) or (N, 3) vec3."""
         wp = self._wp
         p = torch.as_tensor(points).detach().to(torch.float32).reshape(-1, 3).contiguous()
         extra = extra or []
+        rows = [torch.as_tensor(r).detach().to(torch.float32).contiguous() for r in rows or []]
 
         def as_warp(t: torch.Tensor):
             return array(wp, t, wp.vec3 if t.dim() == 2 else None)
 
         def launch(lo: int, hi: int) -> None:
-            args = [self._mesh.id, array(wp, p[lo:hi], wp.vec3), *extra]
+            args = [self._mesh.id, array(wp, p[lo:hi], wp.vec3)]
+            args += [as_warp(r[lo:hi]) for r in rows] + extra
             launch_kernel(wp, kernel, hi - lo, args + [as_warp(t[lo:hi]) for t in outputs])
 
         if len(p):
@@ -707,21 +711,21 @@ class MeshBVH:
         """points (N, 3) finite -> (N,) bool, the generalized winding number above 1/2: the
         side :meth:`query` gives, without its closest points. None where this Warp cannot
         compute it alone (:func:`_winding_kernel`)."""
-        kernel = _winding_kernel()
-        if kernel is None:
+        kernels = _winding_kernel()
+        if kernels is None:
             return None
         inside = torch.empty(len(np.reshape(points, (-1, 3))), dtype=torch.int32)
-        self._run(kernel, points, [inside], min_items=1000, extra=[self.accuracy])
+        self._run(kernels[0], points, [inside], min_items=1000, extra=[self.accuracy])
         return inside.numpy().astype(bool)
 
     def winding(self, points: np.ndarray) -> np.ndarray | None:
         """points (N, 3) finite -> (N,) float32: the generalized winding number whose side
         (above 1/2) :meth:`query` gives. None where this Warp cannot compute it alone."""
-        kernels = _crossing_kernels()
+        kernels = _winding_kernel()
         if kernels is None:
             return None
         out = torch.empty(len(np.reshape(points, (-1, 3))), dtype=torch.float32)
-        self._run(kernels[0], points, [out], min_items=1000, extra=[self.accuracy])
+        self._run(kernels[1], points, [out], min_items=1000, extra=[self.accuracy])
         return out.numpy()
 
     def crossings(self, starts: np.ndarray, ends: np.ndarray) -> np.ndarray | None:
@@ -729,26 +733,11 @@ class MeshBVH:
         each crosses (+1 entering a triangle's back), by which the winding number at the end
         exceeds the one at the start, or :data:`CROSSING_UNSURE` where the segment touches an
         edge, a vertex or a triangle's plane. None where this Warp cannot compute it."""
-        kernels = _crossing_kernels()
-        if kernels is None:
+        kernel = _crossing_kernel()
+        if kernel is None:
             return None
-        ends_t = torch.as_tensor(ends).to(torch.float32).reshape(-1, 3).contiguous()
-        out = torch.empty(len(ends_t), dtype=torch.int32)
-        wp = self._wp
-        kernel = kernels[1]
-        starts_t = torch.as_tensor(starts).to(torch.float32).reshape(-1, 3).contiguous()
-
-        def launch(lo: int, hi: int) -> None:
-            args = [
-                self._mesh.id,
-                array(wp, starts_t[lo:hi], wp.vec3),
-                array(wp, ends_t[lo:hi], wp.vec3),
-                array(wp, out[lo:hi]),
-            ]
-            launch_kernel(wp, kernel, hi - lo, args)
-
-        if len(out):
-            _launch_split(launch, len(out), min_items=2000)
+        out = torch.empty(len(np.reshape(starts, (-1, 3))), dtype=torch.int32)
+        self._run(kernel, starts, [out], min_items=2000, rows=[np.reshape(ends, (-1, 3))])
         return out.numpy()
 
     def distance(self, points: np.ndarray, bound: np.ndarray | None = None) -> np.ndarray:
@@ -761,20 +750,11 @@ class MeshBVH:
             return dist.numpy()
         # the closest-point search prunes by its best distance so far: starting from a bound
         # that holds, it skips the nodes beyond it from the first, and finds the same face
-        wp = self._wp
-        p = torch.as_tensor(points).detach().to(torch.float32).reshape(-1, 3).contiguous()
-        b = torch.as_tensor(np.asarray(bound, dtype=np.float32)).contiguous()
-
-        def launch(lo: int, hi: int) -> None:
-            args = [self._mesh.id, array(wp, p[lo:hi], wp.vec3), array(wp, b[lo:hi])]
-            launch_kernel(wp, self._within_kernel, hi - lo, args + [array(wp, dist[lo:hi])])
-
-        if len(p):
-            _launch_split(launch, len(p), min_items=2000)
+        self._run(self._within_kernel, points, [dist], min_items=2000, rows=[bound])
         out = dist.numpy()
         missed = np.flatnonzero(out < 0)
         if len(missed):
-            out[missed] = self.distance(p[missed].numpy())
+            out[missed] = self.distance(np.reshape(points, (-1, 3))[missed])
         return out
 
     def signed_distance_near_grid(
