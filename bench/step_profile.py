@@ -4,11 +4,12 @@ timed by batch size, and a window of steps of one batch size profiled by region.
 Per batch size (candidates, RefineNet passes, all vertices or the subset): the steps, the
 median and summed milliseconds. For the window (``--steps`` steps of ``--rows`` candidates
 without RefineNet, after ``--skip`` of them, on one torch thread as the split's processes
-step): per region of the forward pass (the pose prior, the grasp prior and its CoarseNet,
-hand model and object distances, the body, the obstacle reads, the posture terms and the
-balance term, the connectivity term...) the milliseconds and operator events a step, and
-the backward's nodes by kind. A step of 32 candidates or fewer is mostly fixed cost (the
-README, "Benchmarks", session 34): this says which operations it is made of.
+step; of a split step, this process's rows only): per region of the forward pass (the pose
+prior, the grasp prior and its CoarseNet, hand model and object distances, the body, the
+obstacle reads, the posture terms and the balance term, the connectivity term...) the
+milliseconds and operator events a step, and the backward's nodes by kind. A step of 32
+candidates or fewer is mostly fixed cost (the README, "Benchmarks", session 34): this says
+which operations it is made of.
 
 The regions are marked by wrapping the search's functions with
 ``torch.profiler.record_function`` in this process only; the profiler's own cost inflates
@@ -67,6 +68,7 @@ def main() -> None:
 
     import flexgrasp
     from flexgrasp.config import Config
+    from flexgrasp.priors.grabnet import ObjectCode
     from flexgrasp.search import Models, split
     from flexgrasp.search import problem as problem_module
 
@@ -84,12 +86,13 @@ def main() -> None:
     _mark(type(prior), "decode", "grasp prior")
     _mark(type(prior.coarse), "decode", "grasp prior: CoarseNet")
     _mark(type(prior.hand), "forward", "grasp prior: hand model")
+    _mark(ObjectCode, "distance", "grasp prior: object distances")
     _mark(type(models.body), "forward", "body")
     if models.ground_prior is not None:
         _mark(type(models.ground_prior), "forward", "pose-ground prior")
 
     steps: dict[str, list[float]] = collections.defaultdict(list)
-    window = {"seen": 0, "profile": None, "threads": None}
+    window = {"seen": 0, "profile": None, "threads": None, "open": False}
     out: dict = {}
     step_of = split.StepSplit.step
 
@@ -104,17 +107,24 @@ def main() -> None:
                     activities=[torch.profiler.ProfilerActivity.CPU]
                 )
                 window["profile"].__enter__()
+                window["open"] = True
         t = time.perf_counter()
         result = step_of(self, index, c, refine, full)
         steps[f"{len(c)} candidates, refine {refine}, full {full}"].append(time.perf_counter() - t)
         if profiled and window["seen"] == args.skip + args.steps:
-            window["profile"].__exit__(None, None, None)
-            torch.set_num_threads(window["threads"])
+            close()
             out.update(_summary(window["profile"].events(), args.steps))
         return result
 
+    def close() -> None:
+        window["profile"].__exit__(None, None, None)
+        window["open"] = False
+        torch.set_num_threads(window["threads"])
+
     split.StepSplit.step = step
     result = flexgrasp.grasp(scene, cfg, models=models)
+    if window["open"]:  # the search ended inside the window: fewer such steps than asked
+        close()
     timings = result.info["timings"]
     print(
         f"{args.scene}, {args.preset}: {timings['total_s']:.1f} s (prepare "
@@ -135,7 +145,10 @@ def main() -> None:
             f"{row['sum_s']:6.2f} s in all"
         )
     if "regions" not in out:
-        print(f"  no step of {args.rows} candidates past the first {args.skip}: nothing profiled")
+        print(
+            f"  fewer than {args.skip + args.steps} steps of {args.rows} candidates without "
+            "RefineNet: nothing profiled"
+        )
     else:
         print(f"  {args.steps} steps of {args.rows} candidates, one thread, a step:")
         for label, row in out["regions"].items():
