@@ -17,7 +17,7 @@ every figure, so compare regions with each other, not with the step times of oth
 The last line is one JSON object {"steps": {...}, "regions": {...}, "backward": {...}}.
 
 Run alone (two CPU-heavy jobs distort each other): .venv/bin/python bench/step_profile.py
-[--scene box|real] [--preset fast|paper] [--rows 32] [--steps 30] [--skip 10]
+[--scene box|real] [--preset fast|paper] [--rows 32] [--steps 30] [--skip 10] [--set K=V]
 """
 
 from __future__ import annotations
@@ -62,6 +62,7 @@ def main() -> None:
     parser.add_argument("--rows", type=int, default=32, help="candidates of the profiled steps")
     parser.add_argument("--steps", type=int, default=30, help="steps profiled")
     parser.add_argument("--skip", type=int, default=10, help="steps of that size before them")
+    parser.add_argument("--set", action="append", default=[], help="a setting, as in the CLI")
     args = parser.parse_args()
 
     import torch
@@ -72,7 +73,7 @@ def main() -> None:
     from flexgrasp.search import Models, split
     from flexgrasp.search import problem as problem_module
 
-    cfg = Config().with_preset(args.preset)
+    cfg = Config().with_preset(args.preset).with_overrides(args.set)
     models = Models.load(cfg)
     scene = _scene(args.scene)
 
