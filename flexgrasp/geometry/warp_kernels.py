@@ -486,7 +486,7 @@ def _mesh_kernel():
 
 @functools.cache
 def _winding_kernel():
-    """Kernels of Warp's own winding number alone (its side, its value) (the one that
+    """The kernel of Warp's own winding number alone (the one that
     ``mesh_query_point_sign_winding_number`` takes its side from, without the closest point
     that query finds first), through a native snippet: in a module of its own, so that a
     Warp whose headers lack the function loses this kernel only. None where unusable."""
@@ -499,16 +499,6 @@ def _winding_kernel():
         return wp.float32(0.0)  # never run (the snippet is): it names `wp` for the annotations
 
     @wp.kernel(module="unique")
-    def winding_inside(
-        mesh: wp.uint64,
-        pts: wp.array(dtype=wp.vec3),
-        accuracy: float,
-        out_inside: wp.array(dtype=wp.int32),
-    ):
-        i = wp.tid()
-        out_inside[i] = wp.where(winding_number(mesh, pts[i], accuracy) > 0.5, 1, 0)
-
-    @wp.kernel(module="unique")
     def winding_values(
         mesh: wp.uint64,
         pts: wp.array(dtype=wp.vec3),
@@ -519,11 +509,10 @@ def _winding_kernel():
         out_winding[i] = winding_number(mesh, pts[i], accuracy)
 
     try:
-        wp.load_module(winding_inside.module, device="cpu")
         wp.load_module(winding_values.module, device="cpu")
     except Exception:  # noqa: BLE001 - no such native function here: the full query serves
         return None
-    return winding_inside, winding_values
+    return winding_values
 
 
 #: The signed count of the mesh's triangles that the segment a -> b crosses (+1 from a
@@ -711,21 +700,21 @@ class MeshBVH:
         """points (N, 3) finite -> (N,) bool, the generalized winding number above 1/2: the
         side :meth:`query` gives, without its closest points. None where this Warp cannot
         compute it alone (:func:`_winding_kernel`)."""
-        kernels = _winding_kernel()
-        if kernels is None:
-            return None
-        inside = torch.empty(len(np.reshape(points, (-1, 3))), dtype=torch.int32)
-        self._run(kernels[0], points, [inside], min_items=1000, extra=[self.accuracy])
-        return inside.numpy().astype(bool)
+        # the float32 value above 1/2, the test of Warp's own signed query
+        winding = self._winding_values(points)
+        return None if winding is None else winding > 0.5
 
     def winding(self, points: np.ndarray) -> np.ndarray | None:
         """points (N, 3) finite -> (N,) float32: the generalized winding number whose side
         (above 1/2) :meth:`query` gives. None where this Warp cannot compute it alone."""
-        kernels = _winding_kernel()
-        if kernels is None:
+        return self._winding_values(points)
+
+    def _winding_values(self, points: np.ndarray) -> np.ndarray | None:
+        kernel = _winding_kernel()
+        if kernel is None:
             return None
         out = torch.empty(len(np.reshape(points, (-1, 3))), dtype=torch.float32)
-        self._run(kernels[1], points, [out], min_items=1000, extra=[self.accuracy])
+        self._run(kernel, points, [out], min_items=1000, extra=[self.accuracy])
         return out.numpy()
 
     def crossings(self, starts: np.ndarray, ends: np.ndarray) -> np.ndarray | None:
