@@ -118,12 +118,19 @@ def crouch_loss(
     return torch.relu(flexion - free_rad).sum(-1)
 
 
+#: the balance term's defaults: the floor band of contacts (m), the support polygon's
+#: shrinking (m), the directions its corners are found in
+BALANCE_BAND_M, BALANCE_MARGIN_M, BALANCE_DIRECTIONS = 0.02, 0.02, 32
+#: the flat-feet term's heel lift (m) that costs nothing
+FLAT_FEET_LIFT_M = 0.01
+
+
 def balance_loss(
     points: torch.Tensor,
     com: torch.Tensor,
-    band_m: float = 0.02,
-    margin_m: float = 0.02,
-    directions: int = 32,
+    band_m: float = BALANCE_BAND_M,
+    margin_m: float = BALANCE_MARGIN_M,
+    directions: int = BALANCE_DIRECTIONS,
 ) -> torch.Tensor:
     """How far (m) the centre of mass, on the floor, lies outside the support polygon of the
     points within ``band_m`` of the floor, shrunk by ``margin_m``: points (B, P, 3) with the
@@ -169,7 +176,7 @@ def balance_loss(
 
 
 def flat_feet_loss(
-    heels: torch.Tensor, feet_only: torch.Tensor, lift_m: float = 0.01
+    heels: torch.Tensor, feet_only: torch.Tensor, lift_m: float = FLAT_FEET_LIFT_M
 ) -> torch.Tensor:
     """How far (m) the lower heel is above the floor when only feet touch it: heels (B, 2)
     heights of the left and right heel (their lowest vertex), feet_only (B,) bool -> (B,).

@@ -36,6 +36,7 @@ from flexgrasp.openmp import warn_if_spinning
 from flexgrasp.posture import (
     EFFORT_JOINTS,
     FEET,
+    GRAVITY_M_S2,
     PostureModel,
     centre_of_mass,
     effort_weights,
@@ -54,6 +55,10 @@ from flexgrasp.priors import (
 from flexgrasp.priors.mirror import MirroredGraspPrior
 from flexgrasp.scene import Scene
 from flexgrasp.search.losses import (
+    BALANCE_BAND_M,
+    BALANCE_DIRECTIONS,
+    BALANCE_MARGIN_M,
+    FLAT_FEET_LIFT_M,
     balance_loss,
     crouch_loss,
     flat_feet_loss,
@@ -67,6 +72,14 @@ from flexgrasp.search.losses import (
     sphere_obstacle_loss,
     stance_loss,
     static_effort_loss,
+)
+from flexgrasp.search.posture_kernel import (
+    TERMS as FUSED_POSTURE_TERMS,
+)
+from flexgrasp.search.posture_kernel import (
+    PostureConstants,
+    balance_directions,
+    posture_terms_fused,
 )
 
 LOSS_TERMS = (
@@ -659,16 +672,61 @@ class GraspProblem:
         terms = self._posture_terms_of(rows, joints)
         return {t: v if self.weights[t] > 0 else v.detach() for t, v in terms.items()}
 
+    @functools.cached_property
+    def _posture_constants(self) -> PostureConstants:
+        """What the fused posture kernel reads besides the bodies (:mod:`.posture_kernel`)."""
+        sk = self.body.skeleton
+        return PostureConstants(
+            self.segment_mass,
+            self.effort_weights,
+            arm_joints=[sk.joints[n] for n in ("shoulder.L", "elbow.L", "wrist.L")],
+            hip_joints=[sk.joints[f"hip.{s}"] for s in "LR"],
+            leg_joints=self.leg_joints,
+            effort_joints=self.effort_joints,
+            feet_segments=FEET,
+            directions=balance_directions(BALANCE_DIRECTIONS),
+            drop_m=self.free_arm_drop_m,
+            sin_max_out=float(np.sin(math.radians(self.cfg.search.free_arm_out_deg))),
+            max_hang_rad=math.radians(self.cfg.search.free_arm_hang_deg),
+            free_knee_rad=self.free_knee_rad,
+            max_stance_m=self.max_stance_m,
+            band_m=BALANCE_BAND_M,
+            margin_m=BALANCE_MARGIN_M,
+            lift_m=FLAT_FEET_LIFT_M,
+            gravity=GRAVITY_M_S2,
+        )
+
+    def _feet_only(self, rows: _Rows) -> torch.Tensor:
+        """(B,) bool: only feet touch the floor (the flat-feet term applies)."""
+        touching = rows.height.detach() <= 0.02
+        return ~(touching & ~rows.feet).any(1)
+
     def _posture_terms_of(self, rows: _Rows, joints: torch.Tensor) -> dict[str, torch.Tensor]:
+        flat_feet = self.flat_feet_reach and rows.heels is not None
+        fused = posture_terms_fused(
+            self._posture_constants,
+            rows.centres.transpose(0, 1),
+            joints,
+            rows.floor.transpose(0, 1),
+            [h.transpose(0, 1) for h in rows.heels] if flat_feet else None,
+            self._feet_only(rows) if flat_feet else None,
+        )
+        if fused is not None:  # the CPU with Warp: one kernel each way
+            return dict(zip(FUSED_POSTURE_TERMS, fused.unbind(1), strict=True))
+        return self._posture_terms_reference(rows, joints)
+
+    def _posture_terms_reference(
+        self, rows: _Rows, joints: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        """The posture terms by the torch functions of :mod:`.losses` (the fused kernel's
+        reference; CUDA tensors)."""
         sk = self.body.skeleton
         centres = rows.centres
         com = centre_of_mass(centres, self.segment_mass)
         flat = joints.new_zeros(len(joints))
         if self.flat_feet_reach and rows.heels is not None:
             heel_z = torch.stack([h[..., 2].amin(1) for h in rows.heels], 1)
-            touching = rows.height.detach() <= 0.02
-            feet_only = ~(touching & ~rows.feet).any(1)
-            flat = flat_feet_loss(heel_z, feet_only)
+            flat = flat_feet_loss(heel_z, self._feet_only(rows))
         torques = gravity_torques(centres, joints, self.effort_weights, self.effort_joints)
         j = {n: joints[:, sk.joints[n]] for n in ("shoulder.L", "elbow.L", "wrist.L")}
         hips = [sk.joints[f"hip.{s}"] for s in "LR"]
