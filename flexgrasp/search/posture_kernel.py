@@ -299,7 +299,7 @@ _POSTURE_SNIPPET = r"""
     // flat_feet: relu(the lower heel's height - lift), where only feet touch the floor
     {
         out[6] = 0.0f;
-        if (feet_only.data[i]) {
+        if (feet_only.data[i] && HL > 0 && HR > 0) {
             const int H[2] = {HL, HR};
             const wp::vec3* hv[2] = {heel_l.data, heel_r.data};
             double low[2];
