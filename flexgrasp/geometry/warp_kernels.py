@@ -31,8 +31,19 @@ import torch
 from flexgrasp.geometry.warp_launch import array
 from flexgrasp.geometry.warp_launch import launch as launch_kernel
 
-#: below this many points a launch is not split (the threads' overhead would dominate)
-_SPLIT_MIN = 20_000
+#: below this many points a launch is not split (the threads' overhead would dominate).
+#: Between torch's operations, torch's OpenMP thread still spins on the other core (libgomp,
+#: ``GOMP_SPINCOUNT``: flexgrasp/openmp.py) when a split launch wants it, and the chunk waits
+#: for it: a trilinear read right after a parallel torch product took, split / whole, 2.06 /
+#: 1.80 ms at 20k points, 6.6 / 6.1 at 100k, 10.5 / 11.9 at 200k, 30 / 43 at 745k (the
+#: slowed machine, session 35); a search step of 32 candidates on two threads was 3-9 ms
+#: shorter with this at 150k than at 20k (the same results: points are independent)
+_SPLIT_MIN = 150_000
+#: a sparse product is split over the cores from this many multiply-adds (nonzeros times
+#: columns), for the same reason: anny's skinning product after a torch product, split /
+#: whole, 0.88 / 0.51 ms for 1,500 vertices of 32 bodies, 3.3 / 2.9 ms for 13,718 of 32,
+#: 53 / 78 ms for 13,718 of 512
+_CSR_SPLIT_WORK = 64_000_000
 #: trilinear reads prefetch the corners of the point this many on, from lattices of this many
 #: bytes (beyond a core's L2 cache): the search's obstacle reads, 472k points a step on the
 #: bench's furniture wall (1 cm voxels, 19 MB), 16.2 -> 9.1 ms; on the demo cupboard at 1 cm
@@ -264,13 +275,13 @@ def start_split_threads() -> None:
             f.result()
 
 
-def _launch_split(launch, n: int, min_items: int = _SPLIT_MIN) -> None:
+def _launch_split(launch, n: int, min_items: int | None = None) -> None:
     """Run ``launch(lo, hi)`` over [0, n) in one chunk per torch thread (side by side: Warp
     releases the GIL during a CPU launch), or at once below ``min_items`` items (where the
     threads' overhead would dominate). The calling thread runs the first chunk itself rather
     than waiting for the pool's threads to run them all."""
     workers = _split_workers()
-    if workers == 1 or n < min_items:
+    if workers == 1 or n < (_SPLIT_MIN if min_items is None else min_items):
         launch(0, n)
         return
     bounds = np.linspace(0, n, workers + 1).astype(int)
@@ -1335,8 +1346,8 @@ def csr_matmul(
 ) -> torch.Tensor | None:
     """A CSR matrix (K, C), given as its row starts (K + 1,) and columns (nnz,) int32 and its
     values (nnz,) float32, times ``dense`` (C, N) float32 -> (K, N), on the CPU; the rows
-    split over the cores from 64. None where the kernel does not apply (not float32 CPU
-    tensors, no Warp)."""
+    split over the cores from :data:`_CSR_SPLIT_WORK` multiply-adds. None where the kernel
+    does not apply (not float32 CPU tensors, no Warp)."""
     if dense.device.type != "cpu" or dense.dtype != torch.float32 or dense.dim() != 2:
         return None
     compiled = _csr_kernel()
@@ -1351,6 +1362,8 @@ def csr_matmul(
     def launch(lo: int, hi: int) -> None:
         launch_kernel(wp, kernel, 1, [*args, lo, hi, array(wp, out.reshape(-1))])
 
-    if rows:
+    if rows and len(col) * n >= _CSR_SPLIT_WORK:
         _launch_split(launch, rows, min_items=64)
+    elif rows:
+        launch(0, rows)
     return out
