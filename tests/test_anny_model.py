@@ -211,10 +211,16 @@ def test_posed_body_matches_anny_s_own_forward(anny_body):
 
 
 @pytest.mark.filterwarnings("ignore:Sparse CSR tensor support is in beta")
-def test_the_csr_kernel_is_torch_s_sparse_product():
+@pytest.mark.parametrize("split_from", [0, None])
+def test_the_csr_kernel_is_torch_s_sparse_product(split_from, monkeypatch):
     """The skinning GEMM's sparse product, one C++ loop over the rows: the same values as
-    torch's CSR product, bit for bit, split over the cores or not, empty rows included."""
+    torch's CSR product, bit for bit, split over the cores (from any size) or not (at the
+    default threshold, beyond these products), empty rows included."""
+    from flexgrasp.geometry import warp_kernels
     from flexgrasp.geometry.warp_kernels import csr_matmul, warp_available
+
+    if split_from is not None:
+        monkeypatch.setattr(warp_kernels, "_CSR_SPLIT_WORK", split_from)
 
     if not warp_available():
         pytest.skip("warp is not importable here")
