@@ -115,6 +115,13 @@ def test_fused_kernel_matches_torch_reference():
     ref_value, ref_grad = _trilinear(grid, points)
     assert torch.allclose(value, ref_value, atol=1e-5)
     assert torch.allclose(grad, ref_grad, atol=1e-4)
+    # split over the cores (large launches are): the same values bit for bit
+    from flexgrasp.geometry import warp_kernels
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(warp_kernels, "_SPLIT_MIN", 100)
+        split = trilinear_value_grad(grid.values[0, 0], grid.origin, grid.voxel, points)
+    assert torch.equal(split[0], value) and torch.equal(split[1], grad)
     # 0.5 m beyond the +x face: the face's value plus the distance, gradient +x
     face = grid.origin + torch.tensor([0.24, 0.1, 0.08])
     far = face + torch.tensor([0.5, 0.0, 0.0])
