@@ -12,8 +12,9 @@ tests/test_posture_kernel.py checks that both agree in values and gradients.
 The arithmetic follows the reference term by term, gradients included where torch's rules
 choose among several (a ReLU passes none at exactly 0; a maximum or minimum shares it evenly
 among ties; a vector of zero length has no direction). Only the rounding differs (double
-here, float32 there): the terms agree to ~1e-7 relative, and a search's humans differ from
-the reference's in the last bits.
+here, float32 there): the terms agree to ~1e-7 relative; over a search's hundreds of steps
+that is enough for other humans, as any change of rounding gives (the fast preset's
+validation with this kernel: README "Benchmarks", session 35).
 
 Inputs are vertex-major where the rows come from the body's vertices ((n, B, 3): the
 segment centres, the floor points, the heels), joints body-major (B, J, 3).
@@ -38,11 +39,7 @@ TERMS = (
     "effort",
 )
 
-#: the indices in the kernel's ``joint_ids`` (int32): the free arm (shoulder, elbow, wrist),
-#: the hips (left, right) of the lateral axis, the legs (hips, knees, ankles; left, right),
-#: then the effort joints
-_ARM, _HIPS, _LEGS, _EFFORT = 0, 3, 5, 11
-#: ``params`` (float32): the terms' scalars, in this order
+#: the terms' scalars, in this order, at the end of the packed floats (PostureConstants)
 _PARAMS = (
     "drop_m",
     "sin_max_out",
@@ -57,8 +54,11 @@ _PARAMS = (
 
 # One body's terms (and, with ``want_grad``, their gradients scaled by ``grad_terms``), body
 # ``i`` of B. Arrays are contiguous: centres (S, B), floor (P, B), heels (H, B) of vec3;
-# joints (B, J) of vec3; effort_w (7, S); u (D, 2) float32. Gradient outputs are zeroed by the
-# caller and laid out as their inputs; each thread writes only its own body's entries.
+# joints (B, J) of vec3; consts_f the segment masses (S), the effort weights (E, S), the
+# balance directions (D, 2) and _PARAMS; consts_i the free arm's joints (shoulder, elbow,
+# wrist), the hips (left, right), the legs' (hips, knees, ankles; left, right), the E effort
+# joints and the two feet segments. ``grads`` holds every gradient, zeroed by the caller,
+# each laid out as its input; a thread writes only its own body's entries.
 _POSTURE_SNIPPET = r"""
     struct D3 { double x, y, z; };
     const int B = centres.shape[1];

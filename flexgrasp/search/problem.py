@@ -54,6 +54,7 @@ from flexgrasp.priors import (
 )
 from flexgrasp.priors.mirror import MirroredGraspPrior
 from flexgrasp.scene import Scene
+from flexgrasp.search import posture_kernel
 from flexgrasp.search.losses import (
     BALANCE_BAND_M,
     BALANCE_DIRECTIONS,
@@ -72,14 +73,6 @@ from flexgrasp.search.losses import (
     sphere_obstacle_loss,
     stance_loss,
     static_effort_loss,
-)
-from flexgrasp.search.posture_kernel import (
-    TERMS as FUSED_POSTURE_TERMS,
-)
-from flexgrasp.search.posture_kernel import (
-    PostureConstants,
-    balance_directions,
-    posture_terms_fused,
 )
 
 LOSS_TERMS = (
@@ -673,10 +666,10 @@ class GraspProblem:
         return {t: v if self.weights[t] > 0 else v.detach() for t, v in terms.items()}
 
     @functools.cached_property
-    def _posture_constants(self) -> PostureConstants:
+    def _posture_constants(self) -> posture_kernel.PostureConstants:
         """What the fused posture kernel reads besides the bodies (:mod:`.posture_kernel`)."""
         sk = self.body.skeleton
-        return PostureConstants(
+        return posture_kernel.PostureConstants(
             self.segment_mass,
             self.effort_weights,
             arm_joints=[sk.joints[n] for n in ("shoulder.L", "elbow.L", "wrist.L")],
@@ -684,7 +677,7 @@ class GraspProblem:
             leg_joints=self.leg_joints,
             effort_joints=self.effort_joints,
             feet_segments=FEET,
-            directions=balance_directions(BALANCE_DIRECTIONS),
+            directions=posture_kernel.balance_directions(BALANCE_DIRECTIONS),
             drop_m=self.free_arm_drop_m,
             sin_max_out=float(np.sin(math.radians(self.cfg.search.free_arm_out_deg))),
             max_hang_rad=math.radians(self.cfg.search.free_arm_hang_deg),
@@ -703,7 +696,7 @@ class GraspProblem:
 
     def _posture_terms_of(self, rows: _Rows, joints: torch.Tensor) -> dict[str, torch.Tensor]:
         flat_feet = self.flat_feet_reach and rows.heels is not None
-        fused = posture_terms_fused(
+        fused = posture_kernel.posture_terms_fused(
             self._posture_constants,
             rows.centres.transpose(0, 1),
             joints,
@@ -712,7 +705,7 @@ class GraspProblem:
             self._feet_only(rows) if flat_feet else None,
         )
         if fused is not None:  # the CPU with Warp: one kernel each way
-            return dict(zip(FUSED_POSTURE_TERMS, fused.unbind(1), strict=True))
+            return dict(zip(posture_kernel.TERMS, fused.unbind(1), strict=True))
         return self._posture_terms_reference(rows, joints)
 
     def _posture_terms_reference(
