@@ -125,6 +125,13 @@ BALANCE_BAND_M, BALANCE_MARGIN_M, BALANCE_DIRECTIONS = 0.02, 0.02, 32
 FLAT_FEET_LIFT_M = 0.01
 
 
+def balance_directions(directions: int = BALANCE_DIRECTIONS) -> torch.Tensor:
+    """(D, 2) float32 horizontal unit vectors, evenly around the circle from +x: where
+    :func:`balance_loss` looks for the support polygon's corners."""
+    angle = torch.arange(directions) * (2 * torch.pi / directions)
+    return torch.stack([torch.cos(angle), torch.sin(angle)], 1).to(torch.float32)
+
+
 def balance_loss(
     points: torch.Tensor,
     com: torch.Tensor,
@@ -148,8 +155,7 @@ def balance_loss(
     circumscribes the hull, and between two feet (edges 20-40 cm long, normals between two
     sampled directions) it reaches 3-4 cm beyond the hull: a centre of mass 1.6 cm outside
     the feet cost nothing at 16 directions."""
-    angle = torch.arange(directions, device=points.device) * (2 * torch.pi / directions)
-    u = torch.stack([torch.cos(angle), torch.sin(angle)], 1).to(points)  # (D, 2)
+    u = balance_directions(directions).to(points)  # (D, 2)
     with torch.no_grad():
         touching = points[..., 2] <= band_m  # (B, P)
         # the contacts first, in their order (a tie goes to the first, as over all points):

@@ -465,13 +465,14 @@ class PostureConstants:
         ids = [*arm_joints, *hip_joints, *leg_joints.reshape(-1).tolist()]
         ids += [*effort_joints.tolist(), *feet_segments]
         self.ints = torch.tensor(ids, dtype=torch.int32)
+        # the forward pass's stand-ins for the gradients' arrays
+        self._none = (torch.zeros(0, len(TERMS)), torch.zeros(0, 3))
         self._described = None
 
     def described(self, wp) -> list:
         """The constant arguments, described once: the packed arrays, their counts, and the
         forward pass's stand-ins for the gradients' arrays."""
         if self._described is None:
-            self._none = (torch.zeros(0, len(TERMS)), torch.zeros(0, 3))
             self._described = [
                 array(wp, self.floats),
                 array(wp, self.ints),
@@ -520,8 +521,9 @@ def _launch(
 class _PostureTerms(torch.autograd.Function):
     @staticmethod
     def forward(ctx, consts, feet_only, centres, joints, floor_pts, heel_l, heel_r):
-        inputs = [t.detach().float().contiguous() for t in (centres, joints, floor_pts)]
-        inputs += [heel_l.detach().float().contiguous(), heel_r.detach().float().contiguous()]
+        inputs = [
+            t.detach().float().contiguous() for t in (centres, joints, floor_pts, heel_l, heel_r)
+        ]
         terms, _ = _launch(consts, inputs, feet_only, None)
         ctx.consts = consts
         ctx.save_for_backward(feet_only, *inputs)
@@ -559,11 +561,4 @@ def posture_terms_fused(
     return _PostureTerms.apply(consts, feet_only, centres, joints, floor_pts, *heels)
 
 
-def balance_directions(directions: int = 32) -> torch.Tensor:
-    """(D, 2) float32 unit vectors, as :func:`flexgrasp.search.losses.balance_loss` makes
-    them (the same values bit for bit)."""
-    angle = torch.arange(directions) * (2 * torch.pi / directions)
-    return torch.stack([torch.cos(angle), torch.sin(angle)], 1).to(torch.float32)
-
-
-__all__ = ["TERMS", "PostureConstants", "balance_directions", "posture_terms_fused"]
+__all__ = ["TERMS", "PostureConstants", "posture_terms_fused"]

@@ -60,6 +60,7 @@ from flexgrasp.search.losses import (
     BALANCE_DIRECTIONS,
     BALANCE_MARGIN_M,
     FLAT_FEET_LIFT_M,
+    balance_directions,
     balance_loss,
     crouch_loss,
     flat_feet_loss,
@@ -91,16 +92,8 @@ LOSS_TERMS = (
     "grasp_obstacle",
     "obstacle_spheres",
 )
-POSTURE_TERMS = (
-    "free_arm",
-    "free_arm_out",
-    "free_arm_hang",
-    "balance",
-    "flat_feet",
-    "effort",
-    "crouch",
-    "stance",
-)
+#: the posture terms (not in the paper), in the fused kernel's order
+POSTURE_TERMS = posture_kernel.TERMS
 #: the posture terms each ablation switches off
 _POSTURE_OFF = {
     "no_free_arm": ("free_arm", "free_arm_out", "free_arm_hang"),
@@ -677,7 +670,7 @@ class GraspProblem:
             leg_joints=self.leg_joints,
             effort_joints=self.effort_joints,
             feet_segments=FEET,
-            directions=posture_kernel.balance_directions(BALANCE_DIRECTIONS),
+            directions=balance_directions(BALANCE_DIRECTIONS),
             drop_m=self.free_arm_drop_m,
             sin_max_out=float(np.sin(math.radians(self.cfg.search.free_arm_out_deg))),
             max_hang_rad=math.radians(self.cfg.search.free_arm_hang_deg),
